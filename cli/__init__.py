@@ -1,0 +1,1 @@
+"""The `traypack` command line (Typer). Thin: parse, call the library, print."""

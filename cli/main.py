@@ -1,0 +1,29 @@
+"""Entry point of the `traypack` command: one Typer app, each command group in its own module."""
+
+from __future__ import annotations
+
+import typer
+
+from cli import collect_cmd, db_cmd, frames_cmd, pack_cmd
+
+app = typer.Typer(
+    name="traypack",
+    help="Plan where a home-service robot puts objects on a tray: mask DB, packing, localisation, reports.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+db_cmd.register(app)
+pack_cmd.register(app)
+collect_cmd.register(app)
+frames_cmd.register(app)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,142 @@
+"""The Plan: where each object goes on the tray, in which order, and how good the result is.
+
+This is a contract (the robot, ``localize``, ``report`` and outside checkers read it). plan.json holds::
+
+    {"schema": "traypack.plan/1",
+     "tray": {"length_mm", "width_mm", "mm_per_px", "margin_mm", ...},
+     "strategy", "order", "settings": {...},
+     "placements": [{"name", "step", "placed", "reason", "x_mm", "y_mm", "yaw_deg", "height_mm",
+                     "mask_sha256", ...}],
+     "metrics": {"placed", "requested", "fill_ratio", "used_length_mm", "largest_free_rect_mm",
+                 "remaining_usable_ratio", ...},
+     "timing_ms": {...}}
+
+(x_mm, y_mm, yaw_deg) is the pose of the footprint's mask centroid in the tray frame exactly as
+../shared/DESIGN.md defines it (mm, degrees counter-clockwise from +x). ``step`` is the execution order
+(0 first); unplaced objects have ``placed: false``, a ``reason`` and null pose.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from traypack.errors import BadInput
+
+SCHEMA = "traypack.plan/1"
+
+
+@dataclass
+class Placement:
+    """One requested object and where it goes (tray frame, mm and degrees)."""
+
+    name: str
+    step: int | None
+    placed: bool
+    reason: str | None
+    x_mm: float | None
+    y_mm: float | None
+    yaw_deg: float | None
+    height_mm: float
+    mask_sha256: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        extra = d.pop("extra")
+        d.update(extra)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Placement:
+        known = {"name", "step", "placed", "reason", "x_mm", "y_mm", "yaw_deg", "height_mm", "mask_sha256"}
+        missing = sorted(k for k in known if k not in d)
+        if missing:
+            raise BadInput(f"plan placement is missing {', '.join(missing)}", "write plans with `traypack pack`")
+        return cls(**{k: d[k] for k in known}, extra={k: v for k, v in d.items() if k not in known})
+
+
+@dataclass
+class Plan:
+    """A whole plan; see the module docstring for the JSON layout."""
+
+    tray: dict[str, Any]
+    strategy: str
+    order: str
+    placements: list[Placement]
+    metrics: dict[str, Any]
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+    schema: str = SCHEMA
+
+    @property
+    def placed(self) -> list[Placement]:
+        """Placed objects in execution order."""
+        return sorted((p for p in self.placements if p.placed), key=lambda p: p.step if p.step is not None else 0)
+
+    @property
+    def unplaced(self) -> list[Placement]:
+        return [p for p in self.placements if not p.placed]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "schema": self.schema, "tray": self.tray, "strategy": self.strategy, "order": self.order,
+            "settings": self.settings, "placements": [p.to_json() for p in self.placements],
+            "metrics": self.metrics, "timing_ms": self.timing_ms,
+        }
+
+    @classmethod
+    def from_json(cls, d: Any) -> Plan:
+        if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+            got = d.get("schema") if isinstance(d, dict) else type(d).__name__
+            raise BadInput(f"not a traypack plan (schema {got!r}, expected {SCHEMA!r})", "pass a plan.json written by `traypack pack`")
+        for k in ("tray", "placements", "metrics"):
+            if k not in d:
+                raise BadInput(f"plan has no '{k}'", "pass a plan.json written by `traypack pack`")
+        return cls(
+            tray=d["tray"], strategy=d.get("strategy", ""), order=d.get("order", ""),
+            placements=[Placement.from_json(p) for p in d["placements"]], metrics=d["metrics"],
+            timing_ms=d.get("timing_ms", {}), settings=d.get("settings", {}), schema=d["schema"],
+        )
+
+
+def dumps_plan(plan: Plan) -> str:
+    """The plan as pretty, stable JSON text (keys in a fixed order, floats as computed)."""
+    return json.dumps(plan.to_json(), indent=2) + "\n"
+
+
+def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename: never half-written."""
+    p = Path(path)
+    if not p.parent.exists():
+        raise BadInput(f"folder {p.parent} does not exist", "create it or pass another output path")
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
+    """Write plan.json atomically."""
+    write_atomic(path, dumps_plan(plan))
+
+
+def read_plan(path: str | os.PathLike[str]) -> Plan:
+    """Read plan.json; a missing or malformed file is bad input."""
+    p = Path(path)
+    if not p.is_file():
+        raise BadInput(f"no plan file {p}", "write one with `traypack pack ... --out plan.json`")
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{p} is not valid JSON ({exc})", "pass a plan.json written by `traypack pack`") from exc
+    return Plan.from_json(d)
