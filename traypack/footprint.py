@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import cv2
@@ -113,7 +114,7 @@ class Footprint:
         h, w = self.mask.shape
         return int(h), int(w)
 
-    @property
+    @cached_property
     def area_px(self) -> int:
         """Number of object pixels."""
         return int(np.count_nonzero(self.mask))
@@ -123,7 +124,7 @@ class Footprint:
         """Object area in mm²."""
         return self.area_px * self.mm_per_px**2
 
-    @property
+    @cached_property
     def centroid_px(self) -> tuple[float, float]:
         """(cu, cv): mask centroid in pixel coordinates, column then row, pixel centres at +0.5."""
         ys, xs = np.nonzero(self.mask)
@@ -136,6 +137,16 @@ class Footprint:
         s = self.mm_per_px
         return np.stack([(xs + 0.5 - cu) * s, -(ys + 0.5 - cv) * s], axis=1)
 
+    @cached_property
+    def hull_px(self) -> np.ndarray:
+        """Convex hull of the object pixels' corners, pixel coordinates (col, row): float64 (K, 2)."""
+        m = self.mask.astype(np.uint8)
+        # pixel corners of boundary pixels are enough for the hull
+        edge = m & ~cv2.erode(m, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        ys, xs = np.nonzero(edge)
+        corners = np.concatenate([np.stack([xs + dx, ys + dy], axis=1) for dx in (0, 1) for dy in (0, 1)])
+        return cv2.convexHull(corners.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+
     def narrowest_width_mm(self) -> tuple[float, float]:
         """(width_mm, angle_deg): the footprint's narrowest width and the direction it is measured along.
 
@@ -143,13 +154,9 @@ class Footprint:
         the axis along which a parallel gripper would close. Computed from the minimum-area rectangle of
         the pixel squares, so a 60 mm box measures 60 mm.
         """
-        ys, xs = np.nonzero(self.mask)
         s = self.mm_per_px
-        corners = np.concatenate(
-            [np.stack([xs + dx, -(ys + dy)], axis=1) for dx in (0, 1) for dy in (0, 1)]
-        ).astype(np.float32)
-        hull = cv2.convexHull(corners)
-        (_, _), (w, h), ang = cv2.minAreaRect(hull)
+        hull = self.hull_px * np.array([1.0, -1.0])  # y up
+        (_, _), (w, h), ang = cv2.minAreaRect(hull.astype(np.float32))
         # cv2 returns the angle of the side of length w; the closing direction is along the short side.
         ang_w = float(ang)
         if w <= h:

@@ -1,0 +1,204 @@
+"""The feasibility engine: for one kernel (footprint at one yaw), every position where it fits, at once.
+
+One question, reused by every strategy and optimiser: "where can this kernel go on the tray as it is now?"
+Like segment-anything's predictor, the expensive part is done once per tray state (:meth:`set_state`
+computes the spectrum of the occupancy grid) and queries per kernel are cheap (one spectrum product and one
+inverse DFT, with the kernel's spectrum cached).
+
+A kernel placed with its top-left cell at padded-grid cell (r0, c0) fits when
+- its ``core`` cells all lie on the usable floor (inside the margin, on the floor mask), and
+- its ``hit`` cells (core dilated by the gap, plus finger zones) meet no occupied cell.
+The occupancy is correlated with ``hit`` by DFT; the counts are integers, so "fits" is "count < 0.5" and the
+result is exact (tests compare it with the naive sliding-window AND scan).
+
+Coordinates: the padded grid is the tray grid (see :mod:`traypack.pack.tray`) with ``pad`` cells added on
+every side; padded cell (r, c) is tray cell (r - pad, c - pad). Finger zones may reach into the padding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from traypack.pack.raster import Kernel
+from traypack.pack.tray import Tray
+
+
+@dataclass
+class Feasible:
+    """Every feasible top-left position of one kernel.
+
+    Attributes:
+        kernel: the kernel queried.
+        ok: bool (nr, nc): ok[i, j] is True when the kernel fits with its top-left at padded cell
+            (r_off + i, c_off + j).
+        r_off, c_off: padded-grid cell of ok[0, 0].
+    """
+
+    kernel: Kernel
+    ok: np.ndarray
+    r_off: int
+    c_off: int
+
+    def any(self) -> bool:
+        return bool(self.ok.any())
+
+
+class FeasibilityEngine:
+    """Exact all-positions feasibility on one tray. See the module docstring."""
+
+    def __init__(self, tray: Tray, pad: int) -> None:
+        self.tray = tray
+        self.pad = int(pad)
+        rows, cols = tray.shape
+        p = self.pad
+        self.grid_shape = (rows + 2 * p, cols + 2 * p)
+        self.dft_shape = (cv2.getOptimalDFTSize(self.grid_shape[0]), cv2.getOptimalDFTSize(self.grid_shape[1]))
+        walls = np.ones(self.grid_shape, dtype=bool)
+        walls[p : p + rows, p : p + cols] = ~tray.usable()
+        self.walls = walls
+        usable = tray.usable()
+        ys, xs = np.nonzero(usable)
+        # bounding box of the usable floor in padded coordinates (half-open)
+        self.usable_box = (int(xs.min()) + p, int(xs.max()) + 1 + p, int(ys.min()) + p, int(ys.max()) + 1 + p)
+        self._walls_spec = None if tray.walls_are_box else self._spectrum(walls)
+        self._spec_cache: dict[tuple[int, str], np.ndarray] = {}
+        self._keep: list[Kernel] = []
+        self.objects = np.zeros(self.grid_shape, dtype=bool)
+        self._obj_spec: np.ndarray | None = None
+        self._earlier_spec: np.ndarray | None = None
+        self._core_spec: np.ndarray | None = self._walls_spec
+        self._earlier: np.ndarray | None = None
+        self._core_blockers = self.walls
+        self.queries = 0
+
+    # -- spectra ---------------------------------------------------------------------------------------------
+    def _spectrum(self, grid: np.ndarray) -> np.ndarray:
+        buf = np.zeros(self.dft_shape, dtype=np.float32)
+        buf[: grid.shape[0], : grid.shape[1]] = grid
+        return cv2.dft(buf, nonzeroRows=int(grid.shape[0]))
+
+    def _kspec(self, k: Kernel, part: str) -> np.ndarray:
+        """Cached spectrum of one part ("hit", "body", "core", "fingers") of kernel ``k``."""
+        key = (id(k), part)
+        spec = self._spec_cache.get(key)
+        if spec is None:
+            spec = self._spectrum(getattr(k, part))
+            self._spec_cache[key] = spec
+            self._keep.append(k)  # keep the kernel alive so its id() stays unique
+        return spec
+
+    # -- state -------------------------------------------------------------------------------------------------
+    def _padded(self, grid: np.ndarray | None) -> np.ndarray:
+        rows, cols = self.tray.shape
+        p = self.pad
+        out = np.zeros(self.grid_shape, dtype=bool)
+        if grid is not None:
+            out[p : p + rows, p : p + cols] = grid[p : p + rows, p : p + cols] if grid.shape == self.grid_shape else grid
+        return out
+
+    def set_state(self, objects: np.ndarray, earlier: np.ndarray | None = None,
+                  later_fingers: np.ndarray | None = None) -> None:
+        """Set what stands on the tray. Bool grids, tray-sized (rows, cols) or padded (see module docstring).
+
+        - ``objects``: every occupied cell (objects already placed and pre-occupied floor).
+        - ``earlier``: the subset executed before the object about to be placed (its fingers must avoid
+          them); None means all of ``objects`` (the usual case: placing in execution order).
+        - ``later_fingers``: finger zones of objects already placed but executed *after* the one about to be
+          placed (it must leave their fingers free); None means none.
+        """
+        self.objects = self._padded(objects)
+        self._obj_spec = self._spectrum(self.objects)
+        self._earlier_spec = None if earlier is None else self._spectrum(self._padded(earlier))
+        self._core_spec = self._walls_spec
+        if later_fingers is not None and later_fingers.any():
+            blk = self.walls | self._padded(later_fingers)
+            self._core_spec = self._spectrum(blk)
+            self._core_blockers = blk
+        else:
+            self._core_blockers = self.walls
+        self._earlier = None if earlier is None else self._padded(earlier)
+
+    def add(self, k: Kernel, r0: int, c0: int) -> None:
+        """Draw kernel ``k``'s core at padded top-left (r0, c0) into the occupancy (in execution order)."""
+        kh, kw = k.shape
+        objects = self.objects.copy()
+        objects[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+        self.set_state(objects)
+
+    # -- the query ---------------------------------------------------------------------------------------------
+    def valid_range(self, k: Kernel) -> tuple[int, int, int, int] | None:
+        """Top-left offsets (r_lo, r_hi, c_lo, c_hi), half-open, where the kernel lies inside the padded grid
+        and its core's bounding box inside the usable floor's bounding box; None if there are none."""
+        kh, kw = k.shape
+        gh, gw = self.grid_shape
+        bc0, bc1, br0, br1 = k.bbox
+        uc0, uc1, ur0, ur1 = self.usable_box
+        r_lo, r_hi = max(0, ur0 - br0), min(gh - kh, ur1 - br1) + 1
+        c_lo, c_hi = max(0, uc0 - bc0), min(gw - kw, uc1 - bc1) + 1
+        if r_hi <= r_lo or c_hi <= c_lo:
+            return None
+        return r_lo, r_hi, c_lo, c_hi
+
+    def counts(self, k: Kernel) -> tuple[np.ndarray, int, int] | None:
+        """Collision counts (float32 (nr, nc), integers up to DFT rounding) over the valid range, with offsets."""
+        if self._obj_spec is None:
+            self.set_state(np.zeros(self.tray.shape, dtype=bool))
+        rng = self.valid_range(k)
+        if rng is None:
+            return None
+        r_lo, r_hi, c_lo, c_hi = rng
+        self.queries += 1
+        if self._earlier_spec is None or k.fingers is None:
+            prod = cv2.mulSpectrums(self._obj_spec, self._kspec(k, "hit" if self._earlier_spec is None else "body"), 0, conjB=True)
+        else:
+            prod = cv2.mulSpectrums(self._obj_spec, self._kspec(k, "body"), 0, conjB=True)
+            prod += cv2.mulSpectrums(self._earlier_spec, self._kspec(k, "fingers"), 0, conjB=True)
+        if self._core_spec is not None:
+            prod += cv2.mulSpectrums(self._core_spec, self._kspec(k, "core"), 0, conjB=True)
+        corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+        return corr[r_lo:r_hi, c_lo:c_hi], r_lo, c_lo
+
+    def feasible(self, k: Kernel) -> Feasible:
+        """Every position where kernel ``k`` fits on the tray as it is now."""
+        res = self.counts(k)
+        if res is None:
+            return Feasible(k, np.zeros((0, 0), dtype=bool), 0, 0)
+        corr, r_lo, c_lo = res
+        return Feasible(k, corr < 0.5, r_lo, c_lo)
+
+    def fits_at(self, k: Kernel, r0: int, c0: int) -> bool:
+        """Direct AND test of one position (padded top-left (r0, c0)): the definition the DFT must match."""
+        kh, kw = k.shape
+        gh, gw = self.grid_shape
+        if r0 < 0 or c0 < 0 or r0 + kh > gh or c0 + kw > gw:
+            return False
+        win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+        if (self._core_blockers[win] & k.core).any():
+            return False
+        if self._earlier is None:
+            return not (self.objects[win] & k.hit).any()
+        if (self.objects[win] & k.body).any():
+            return False
+        return k.fingers is None or not (self._earlier[win] & k.fingers).any()
+
+    # -- grid <-> tray frame -------------------------------------------------------------------------------
+    def pose_mm(self, k: Kernel, r0: int, c0: int) -> tuple[float, float]:
+        """Tray-frame centroid position (x_mm, y_mm) of kernel ``k`` at padded top-left (r0, c0)."""
+        x, y = self.tray.grid_to_mm(c0 - self.pad + k.cx, r0 - self.pad + k.cy)
+        return float(x), float(y)
+
+
+def naive_feasible(engine: FeasibilityEngine, k: Kernel) -> np.ndarray:
+    """The paper's sliding-window AND scan over every position of the valid range (slow; the reference)."""
+    rng = engine.valid_range(k)
+    if rng is None:
+        return np.zeros((0, 0), dtype=bool)
+    r_lo, r_hi, c_lo, c_hi = rng
+    out = np.zeros((r_hi - r_lo, c_hi - c_lo), dtype=bool)
+    for r in range(r_lo, r_hi):
+        for c in range(c_lo, c_hi):
+            out[r - r_lo, c - c_lo] = engine.fits_at(k, r, c)
+    return out

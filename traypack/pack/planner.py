@@ -1,0 +1,309 @@
+"""The planner: order the objects, place them one by one with a strategy, measure the result.
+
+Library entry point for robot code::
+
+    from traypack.pack import plan_objects, Tray
+    plan = plan_objects(footprints, Tray(370, 290))
+
+Objects are executed lowest first (the paper), ties broken by name then input position, so a plan is a
+deterministic function of its inputs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from traypack.errors import BadInput
+from traypack.footprint import Footprint
+from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.freespace import largest_free_rect
+from traypack.pack.hand import HSR, Hand
+from traypack.pack.raster import Kernel, rasterise, yaws
+from traypack.pack.strategies import STRATEGIES, Choice, Compact, PackState, bottom_left, first_fit
+from traypack.pack.tray import Tray
+from traypack.plan import Placement, Plan
+
+ORDERS = ("height", "given", "area")
+DEFAULT_GAP_MM = 2.0
+
+
+@dataclass
+class PackSettings:
+    """Planner settings. Sizes in mm, angles in degrees."""
+
+    strategy: str = "compact"
+    order: str = "height"
+    gap_mm: float = DEFAULT_GAP_MM
+    rotations: int = 24
+    hand: Hand | None = HSR
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise BadInput(f"unknown strategy {self.strategy!r}", f"pass --strategy one of {', '.join(STRATEGIES)}")
+        if self.order not in ORDERS:
+            raise BadInput(f"unknown order {self.order!r}", f"pass --order one of {', '.join(ORDERS)}")
+        if not (np.isfinite(self.gap_mm) and self.gap_mm >= 0):
+            raise BadInput(f"--gap-mm must be >= 0, got {self.gap_mm}", "pass a clearance like --gap-mm 2")
+        if self.rotations < 1 or self.rotations > 3600:
+            raise BadInput(f"--rotations must be 1..3600, got {self.rotations}", "pass e.g. --rotations 24")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"gap_mm": self.gap_mm, "rotations": self.rotations,
+                "hand": self.hand.to_json() if self.hand else None}
+
+
+def execution_order(fps: Sequence[Footprint], order: str) -> list[int]:
+    """Indices of ``fps`` in execution order: ``height`` (lowest first), ``given``, or ``area`` (largest first)."""
+    idx = list(range(len(fps)))
+    if order == "given":
+        return idx
+    if order == "height":
+        return sorted(idx, key=lambda i: (fps[i].height_mm, fps[i].name, i))
+    return sorted(idx, key=lambda i: (-fps[i].area_mm2, fps[i].name, i))
+
+
+@dataclass
+class ObjectKernels:
+    """All kernels of one requested object (distinct yaws; near-duplicates from symmetry removed)."""
+
+    footprint: Footprint
+    kernels: list[Kernel] = field(default_factory=list)
+    reason: str | None = None  # why it cannot be placed at all (hand)
+    grasp_deg: float | None = None
+
+
+def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: Sequence[float],
+                  dedupe: bool = True) -> ObjectKernels:
+    """Rasterise ``fp`` at every yaw of ``yaw_list``, dropping kernels identical to an earlier one."""
+    fingers = None
+    grasp = None
+    if settings.hand is not None:
+        grasp, fingers, reason = settings.hand.grasp(fp)
+        if reason:
+            return ObjectKernels(fp, [], reason, grasp)
+    out = ObjectKernels(fp, [], None, grasp)
+    seen: list[Kernel] = []
+    for y in yaw_list:
+        k = rasterise(fp, y, tray.mm_per_px, settings.gap_mm, fingers_mm=fingers)
+        if dedupe and any(_same(k, s) for s in seen):
+            continue
+        seen.append(k)
+        out.kernels.append(k)
+    return out
+
+
+def _same(a: Kernel, b: Kernel, tol: float = 0.03) -> bool:
+    """Kernels that differ in at most ``tol`` of their cells once their centroids are aligned (a disc at two
+    yaws) offer the same positions to within a cell; only one of them is worth querying. Each kernel that
+    is kept is still tested exactly."""
+    (ha, wa), (hb, wb) = a.shape, b.shape
+    if abs(ha - hb) > 2 or abs(wa - wb) > 2:
+        return False
+    dr, dc = int(round(a.cy - b.cy)), int(round(a.cx - b.cx))
+    h, w = max(ha, hb + dr) - min(0, dr), max(wa, wb + dc) - min(0, dc)
+    oa_r, oa_c = -min(0, dr), -min(0, dc)
+    ca = np.zeros((h, w), dtype=bool)
+    cb = np.zeros((h, w), dtype=bool)
+    ca[oa_r : oa_r + ha, oa_c : oa_c + wa] = a.hit
+    cb[oa_r + dr : oa_r + dr + hb, oa_c + dc : oa_c + dc + wb] = b.hit
+    diff = np.count_nonzero(ca ^ cb)
+    return diff <= tol * max(1, np.count_nonzero(a.hit))
+
+
+def pad_for(kernels: Sequence[Kernel]) -> int:
+    """Cells the grid must be padded by so every kernel's hit zone may reach past the floor's edge."""
+    pad = 1
+    for k in kernels:
+        kh, kw = k.shape
+        c0, c1, r0, r1 = k.bbox
+        pad = max(pad, c0, kw - c1, r0, kh - r1)
+    return pad
+
+
+def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
+                 settings: PackSettings | None = None) -> Plan:
+    """Plan ``footprints`` onto ``tray`` (default 370 x 290 mm at 1 mm/px) with ``settings``."""
+    tray = tray or Tray()
+    settings = settings or PackSettings()
+    if not footprints:
+        raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
+    t0 = time.perf_counter()
+    if settings.strategy == "fixed-slots":
+        from traypack.pack.fixed_slots import plan_fixed_slots
+
+        return plan_fixed_slots(footprints, tray, settings)
+    order = execution_order(footprints, settings.order)
+    yaw_list = [0.0] if settings.strategy == "first-fit" else yaws(settings.rotations)
+    cache: dict[int, ObjectKernels] = {}
+    objs: list[ObjectKernels] = []
+    for i in range(len(footprints)):
+        fp = footprints[i]
+        key = id(fp)
+        if key not in cache:
+            cache[key] = build_kernels(fp, tray, settings, yaw_list)
+        objs.append(cache[key])
+    t_raster = time.perf_counter()
+    engine = FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels]))
+    rank = {i: r for r, i in enumerate(order)}
+    if settings.strategy == "compact":
+        builds = construction_orders(footprints, order, settings)
+    else:
+        builds = [order]
+    best: tuple[tuple[float, ...], list[tuple[Kernel, int, int] | None]] | None = None
+    for build in builds:
+        choose = {"first-fit": first_fit, "bottom-left": bottom_left, "compact": Compact()}[settings.strategy]
+        layout = construct(objs, build, rank, engine, choose)
+        key = layout_key(engine, layout)
+        if best is None or key < best[0]:
+            best = (key, layout)
+    assert best is not None
+    layout = best[1]
+    placements: list[Placement | None] = [None] * len(footprints)
+    drawn: list[tuple[Kernel, int, int]] = []
+    step = 0
+    for i in order:
+        o = objs[i]
+        fp = o.footprint
+        if o.reason:
+            placements[i] = _unplaced(fp, o.reason)
+            continue
+        if layout[i] is None:
+            why = "no free position on the tray" + (f" at any of {len(o.kernels)} yaws" if len(o.kernels) > 1 else " at yaw 0")
+            if settings.hand is not None:
+                why += " (with the hand's finger clearance)"
+            placements[i] = _unplaced(fp, why)
+            continue
+        k, r0, c0 = layout[i]
+        drawn.append((k, r0, c0))
+        x, y = engine.pose_mm(k, r0, c0)
+        placements[i] = Placement(
+            name=fp.name, step=step, placed=True, reason=None, x_mm=round(x, 4), y_mm=round(y, 4),
+            yaw_deg=round(k.yaw_deg % 360.0, 6), height_mm=fp.height_mm, mask_sha256=fp.mask_sha256(),
+            extra={"grasp_deg": None if o.grasp_deg is None else round((o.grasp_deg + k.yaw_deg) % 180.0, 3)},
+        )
+        step += 1
+    t_place = time.perf_counter()
+    placed_objects = _placed_grid(engine, drawn)
+    metrics = compute_metrics(tray, placed_objects, [fp for fp, p in zip(footprints, placements) if p and p.placed],
+                              len(footprints))
+    t_end = time.perf_counter()
+    return Plan(
+        tray=tray.to_json(), strategy=settings.strategy, order=settings.order,
+        placements=[p for p in placements if p is not None], metrics=metrics,
+        timing_ms={"rasterise": round((t_raster - t0) * 1e3, 2), "place": round((t_place - t_raster) * 1e3, 2),
+                   "metrics": round((t_end - t_place) * 1e3, 2), "total": round((t_end - t0) * 1e3, 2),
+                   "feasibility_queries": engine.queries},
+        settings=settings.to_json(),
+    )
+
+
+def construction_orders(fps: Sequence[Footprint], exec_order: list[int], settings: PackSettings) -> list[list[int]]:
+    """Orders in which the default strategy builds candidate layouts (the best one is kept).
+
+    Building order is not execution order: the plan is always executed in ``exec_order``; the finger
+    clearance is kept against the objects executed earlier whatever order the layout was built in.
+    """
+    area = sorted(exec_order, key=lambda i: (-fps[i].area_mm2, exec_order.index(i)))
+    def longest(i: int) -> float:
+        h, w = fps[i].shape_px
+        return max(h, w) * fps[i].mm_per_px
+    long_first = sorted(exec_order, key=lambda i: (-longest(i), exec_order.index(i)))
+    out: list[list[int]] = []
+    for o in (area, list(exec_order), long_first):
+        if o not in out:
+            out.append(o)
+    return out
+
+
+def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[int, int],
+              engine: FeasibilityEngine, choose: Any) -> list[tuple[Kernel, int, int] | None]:
+    """Place the objects in ``build`` order; ``rank[i]`` is object i's execution step.
+
+    Returns, per object index, its (kernel, padded r0, padded c0), or None where it found no position.
+    """
+    tray = engine.tray
+    base = engine._padded(tray.occupied_grid())
+    layout: list[tuple[Kernel, int, int] | None] = [None] * len(objs)
+    cores = np.zeros(engine.grid_shape, dtype=bool)
+    used_hi = engine.pad
+    placed: list[int] = []
+    for i in build:
+        o = objs[i]
+        if o.reason or not o.kernels:
+            continue
+        later = [j for j in placed if rank[j] > rank[i]]
+        if not later:
+            engine.set_state(base | cores)
+        else:
+            earlier_g = base.copy()
+            later_f = np.zeros(engine.grid_shape, dtype=bool)
+            for j in placed:
+                k, r0, c0 = layout[j]  # type: ignore[misc]
+                kh, kw = k.shape
+                if rank[j] < rank[i]:
+                    earlier_g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+                elif k.fingers is not None:
+                    later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
+            engine.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
+        feas = [engine.feasible(k) for k in o.kernels]
+        choice: Choice | None = choose(engine, feas, PackState(used_hi=used_hi))
+        if choice is None:
+            continue
+        k, r0, c0 = choice.kernel, choice.r0, choice.c0
+        kh, kw = k.shape
+        cores[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+        used_hi = max(used_hi, c0 + k.bbox[1])
+        layout[i] = (k, r0, c0)
+        placed.append(i)
+    return layout
+
+
+def layout_key(engine: FeasibilityEngine, layout: Sequence[tuple[Kernel, int, int] | None]) -> tuple[float, ...]:
+    """Objective (smaller is better): objects left out, then used length, then minus the largest free rectangle."""
+    missing = sum(1 for v in layout if v is None)
+    right = max((c0 + k.bbox[1] for v in layout if v is not None for k, _, c0 in [v]), default=engine.pad)
+    return (float(missing), float(right))
+
+
+def _unplaced(fp: Footprint, reason: str) -> Placement:
+    return Placement(name=fp.name, step=None, placed=False, reason=reason, x_mm=None, y_mm=None, yaw_deg=None,
+                     height_mm=fp.height_mm, mask_sha256=fp.mask_sha256())
+
+
+def _placed_grid(engine: FeasibilityEngine, drawn: Sequence[tuple[Kernel, int, int]]) -> np.ndarray:
+    """Bool tray grid (rows, cols) of the placed objects' cores (without pre-occupied cells)."""
+    g = np.zeros(engine.grid_shape, dtype=bool)
+    for k, r0, c0 in drawn:
+        kh, kw = k.shape
+        g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+    p = engine.pad
+    rows, cols = engine.tray.shape
+    return g[p : p + rows, p : p + cols]
+
+
+def compute_metrics(tray: Tray, placed_grid: np.ndarray, placed: Sequence[Footprint], requested: int,
+                    free_override: np.ndarray | None = None) -> dict[str, Any]:
+    """Plan metrics (see README "Metrics"): counts, fill ratio, used length, largest free rectangle.
+
+    ``placed_grid``: bool (rows, cols) cells of the placed footprints. ``free_override``: bool grid of the
+    space still usable when it is not simply "usable floor minus occupied" (fixed slots).
+    """
+    res = tray.mm_per_px
+    cols_used = np.nonzero(placed_grid.any(axis=0))[0]
+    used_len = float((cols_used.max() + 1) * res) if cols_used.size else 0.0
+    free = free_override if free_override is not None else tray.usable() & ~placed_grid & ~tray.occupied_grid()
+    r0, c0, nr, nc = largest_free_rect(free)
+    area_rect = nr * nc * res * res
+    return {
+        "placed": len(placed), "requested": requested,
+        "fill_ratio": round(sum(fp.area_mm2 for fp in placed) / tray.area_mm2, 6),
+        "used_length_mm": round(used_len, 3),
+        "largest_free_rect_mm": [round(nc * res, 3), round(nr * res, 3)],
+        "largest_free_rect_origin_mm": [round(c0 * res, 3), round(tray.width_mm - (r0 + nr) * res, 3)],
+        "remaining_usable_ratio": round(area_rect / tray.area_mm2, 6),
+    }

@@ -1,0 +1,178 @@
+"""Footprints rasterised onto the tray grid at a given yaw: the kernels the feasibility engine slides.
+
+A kernel is a small bool raster at the tray resolution with the footprint's centroid at a known continuous
+position (cx, cy) (grid coordinates col, row; cell centres at +0.5). Placing the kernel with its top-left
+cell on tray grid cell (r0, c0) puts the centroid at grid point (c0 + cx, r0 + cy), i.e. at tray point
+``x_mm = (c0 + cx) * res``, ``y_mm = width_mm - (r0 + cy) * res``.
+
+A tray cell belongs to the footprint when its centre (or a point within 0.01 cell of it) maps, through the
+placement transform of ../shared/DESIGN.md, into an object pixel of the mask. The canvas is sized from the
+rotated mask's pixel corners, so rotation never clips the shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from traypack.footprint import Footprint
+from traypack.pack.hand import Hand
+
+_EPS = 0.01  # cells: extra sample offsets make the raster robust to float ties on cell boundaries
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """One footprint at one yaw on the tray grid.
+
+    Attributes:
+        yaw_deg: yaw of the placement (deg, counter-clockwise from +x).
+        core: bool (kh, kw), the footprint's cells. Must stay inside the usable floor.
+        body: bool (kh, kw), core dilated by the gap. Must not meet any object.
+        hit: bool (kh, kw), body united with the finger zones. Must not meet objects placed before it.
+        cx, cy: centroid in kernel continuous coordinates (col, row).
+        bbox: (col0, col1, row0, row1) of ``core`` in the kernel, half-open.
+        fingers: bool (kh, kw) finger zones, or None without a hand model.
+    """
+
+    yaw_deg: float
+    core: np.ndarray
+    body: np.ndarray
+    hit: np.ndarray
+    cx: float
+    cy: float
+    bbox: tuple[int, int, int, int]
+    fingers: np.ndarray | None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.core.shape[0]), int(self.core.shape[1])
+
+
+def _rot(yaw_deg: float) -> np.ndarray:
+    a = np.deg2rad(yaw_deg)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def sample_footprint(fp: Footprint, yaw_deg: float, res: float, col_mm: np.ndarray, row_mm: np.ndarray,
+                     eps: float = _EPS) -> np.ndarray:
+    """Which sample points lie on the footprint placed at the origin with ``yaw_deg``.
+
+    ``col_mm`` (1, W) and ``row_mm`` (H, 1) are the sample offsets from the centroid in the tray frame
+    (mm, x right, y up) of a regular grid. Returns bool (H, W). Each point is also tested at ``eps`` cells
+    diagonally around it (a conservative raster: float ties on cell boundaries always count as inside).
+    """
+    r_inv = _rot(-yaw_deg)
+    cu, cv = fp.centroid_px
+    s = fp.mm_per_px
+    h, w = fp.shape_px
+    mask = fp.mask
+
+    def test(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        u = np.floor(cu + (r_inv[0, 0] * dx + r_inv[0, 1] * dy) / s).astype(np.int64)
+        v = np.floor(cv - (r_inv[1, 0] * dx + r_inv[1, 1] * dy) / s).astype(np.int64)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out = np.zeros(inside.shape, dtype=bool)
+        out[inside] = mask[v[inside], u[inside]]
+        return out
+
+    if eps <= 0:
+        return test(col_mm, row_mm)
+    out = _warp_nearest(fp, yaw_deg, res, col_mm, row_mm)
+    # only cells next to the boundary can change: test the diagonal offsets there
+    ring = cv2.dilate(out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~out
+    rr, cc = np.nonzero(ring)
+    if rr.size:
+        dx0 = np.broadcast_to(col_mm, out.shape)[rr, cc]
+        dy0 = np.broadcast_to(row_mm, out.shape)[rr, cc]
+        extra = np.zeros(rr.shape, dtype=bool)
+        for ox, oy in ((eps, eps), (eps, -eps), (-eps, eps), (-eps, -eps)):
+            extra |= test(dx0 + ox * res, dy0 + oy * res)
+        out[rr[extra], cc[extra]] = True
+    return out
+
+
+def _warp_nearest(fp: Footprint, yaw_deg: float, res: float, col_mm: np.ndarray, row_mm: np.ndarray) -> np.ndarray:
+    """Centre sampling of the regular grid ``col_mm`` (1, W) x ``row_mm`` (H, 1) with cv2.warpAffine (nearest).
+
+    Equal to the exact test except within ~1/1000 source pixel of a boundary; the caller re-tests the cells
+    next to the result's boundary exactly, with offsets, so the final raster stays conservative.
+    """
+    r_inv = _rot(-yaw_deg)
+    cu, cv = fp.centroid_px
+    k = 1.0 / fp.mm_per_px
+    x0, dxj = float(col_mm[0, 0]), (float(col_mm[0, 1] - col_mm[0, 0]) if col_mm.shape[1] > 1 else res)
+    y0, dyi = float(row_mm[0, 0]), (float(row_mm[1, 0] - row_mm[0, 0]) if row_mm.shape[0] > 1 else -res)
+    a, b, c, d = r_inv[0, 0], r_inv[0, 1], r_inv[1, 0], r_inv[1, 1]
+    # source pixel-index coordinates (centres at integers) of destination cell (j, i)
+    m = np.array([
+        [a * k * dxj, b * k * dyi, cu - 0.5 + k * (a * x0 + b * y0)],
+        [-c * k * dxj, -d * k * dyi, cv - 0.5 - k * (c * x0 + d * y0)],
+    ])
+    h, w = row_mm.shape[0], col_mm.shape[1]
+    out = cv2.warpAffine(fp.mask.astype(np.uint8), m, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.astype(bool)
+
+
+def _extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
+    """Rotated mask pixel corners relative to the centroid (mm, tray frame): (N, 2)."""
+    cu, cv = fp.centroid_px
+    hull = (fp.hull_px - np.array([cu, cv])) * np.array([1.0, -1.0]) * fp.mm_per_px
+    return hull @ _rot(yaw_deg).T
+
+
+def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, hand: Hand | None = None,
+              fingers_mm: np.ndarray | None = None) -> Kernel:
+    """Rasterise ``fp`` at ``yaw_deg`` on a grid of ``res`` mm per cell, with clearance ``gap_mm``.
+
+    ``fingers_mm``: finger polygons in the footprint frame (2, 4, 2) from :meth:`Hand.grasp`, or None.
+    """
+    pts = _extent_mm(fp, yaw_deg)
+    rot = _rot(yaw_deg)
+    fingers_t = None
+    if fingers_mm is not None:
+        fingers_t = fingers_mm @ rot.T  # (2, 4, 2) in tray orientation
+        pts = np.concatenate([pts, fingers_t.reshape(-1, 2)])
+    gap_px = int(np.ceil(gap_mm / res - 1e-9)) if gap_mm > 0 else 0
+    pad = gap_px + 2
+    xmin, ymin = pts.min(axis=0)
+    xmax, ymax = pts.max(axis=0)
+    cx = -xmin / res + pad
+    cy = ymax / res + pad
+    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad
+    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad
+    col_mm = ((np.arange(kw) + 0.5 - cx) * res)[None, :]
+    row_mm = (-(np.arange(kh) + 0.5 - cy) * res)[:, None]
+    core = sample_footprint(fp, yaw_deg, res, col_mm, row_mm)
+    if gap_px > 0:
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
+        body = cv2.dilate(core.astype(np.uint8), disk).astype(bool)
+    else:
+        body = core.copy()
+    hit = body.copy()
+    fingers = None
+    if fingers_t is not None:
+        fingers = np.zeros((kh, kw), dtype=np.uint8)
+        for poly in fingers_t:
+            # polygon in kernel continuous coords; fill cells whose centre is inside (cv2 uses integer vertices,
+            # so supersample by 8 for sub-cell accuracy)
+            pc = np.stack([poly[:, 0] / res + cx, -poly[:, 1] / res + cy], 1)
+            cv2.fillPoly(fingers, [np.round((pc - 0.5) * 8).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=3)
+        fingers = fingers.astype(bool)
+        hit |= fingers
+    ys, xs = np.nonzero(core)
+    bbox = (int(xs.min()), int(xs.max()) + 1, int(ys.min()), int(ys.max()) + 1)
+    return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox, fingers=fingers)
+
+
+def yaws(n: int) -> list[float]:
+    """``n`` evenly spaced yaws in degrees, starting at 0: n=24 gives every 15 degrees."""
+    if n < 1:
+        from traypack.errors import BadInput
+
+        raise BadInput(f"--rotations must be at least 1, got {n}", "pass e.g. --rotations 24")
+    return [360.0 * i / n for i in range(n)]

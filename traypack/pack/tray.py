@@ -1,0 +1,132 @@
+"""The Tray: the container the planner fills, and its raster grid.
+
+Tray frame (../shared/DESIGN.md): origin at one inner corner of the floor, x along the long side, y along
+the short side, z up; millimetres. The raster grid has ``rows = width / res`` and ``cols = length / res``;
+grid cell (r, c) covers x in [c*res, (c+1)*res) and y in [width - (r+1)*res, width - r*res): columns run along
++x and row 0 is the far edge (y = width), like a photo of the tray from straight above.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from traypack.errors import BadInput
+
+
+def parse_tray_size(text: str) -> tuple[float, float]:
+    """Parse ``"370x290"`` (length x width, mm) into floats; bad text is BadInput."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*[xX*]\s*([0-9]*\.?[0-9]+)\s*", text or "")
+    if not m:
+        raise BadInput(f"tray size {text!r} is not LENGTHxWIDTH in mm", "write it like --tray 370x290")
+    return float(m.group(1)), float(m.group(2))
+
+
+def load_grid_image(path: str | Path, shape: tuple[int, int], what: str) -> np.ndarray:
+    """Read a PNG as a bool grid (rows, cols): non-zero = True, resized (nearest) to ``shape`` if needed."""
+    p = Path(path)
+    if not p.is_file():
+        raise BadInput(f"no {what} image {p}", f"pass an existing PNG for the {what}")
+    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise BadInput(f"{what} image {p} is not a readable image", "pass a PNG")
+    if img.shape != shape:
+        aspect_img = img.shape[1] / img.shape[0]
+        aspect_tray = shape[1] / shape[0]
+        if abs(aspect_img / aspect_tray - 1.0) > 0.02:
+            raise BadInput(
+                f"{what} image {p} is {img.shape[1]}x{img.shape[0]} px, not the tray's aspect ratio "
+                f"({shape[1]}x{shape[0]} grid)", "draw it over the whole tray floor, far edge at the top")
+        img = cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+    return img > 0
+
+
+@dataclass(frozen=True)
+class Tray:
+    """A tray: inner floor size, raster resolution, wall margin and optional shape/occupancy images.
+
+    Attributes:
+        length_mm: inner length along x (mm, > 0). Default 370 (the paper's tray).
+        width_mm: inner width along y (mm, > 0). Default 290.
+        mm_per_px: planning resolution, mm per grid cell (> 0). Default 1.0.
+        margin_mm: keep-out band along every wall (mm, >= 0).
+        floor: optional bool grid (rows, cols), True where the floor is usable (dividers/odd shapes False).
+        occupied: optional bool grid (rows, cols), True where objects already stand.
+    """
+
+    length_mm: float = 370.0
+    width_mm: float = 290.0
+    mm_per_px: float = 1.0
+    margin_mm: float = 0.0
+    floor: np.ndarray | None = field(default=None, compare=False)
+    occupied: np.ndarray | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("length_mm", "width_mm", "mm_per_px"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise BadInput(f"tray {name} must be positive, got {v}", "pass positive sizes, e.g. --tray 370x290")
+        if not (np.isfinite(self.margin_mm) and self.margin_mm >= 0):
+            raise BadInput(f"tray margin must be >= 0 mm, got {self.margin_mm}", "pass --margin-mm 0 or more")
+        rows, cols = self.shape
+        if rows < 1 or cols < 1:
+            raise BadInput("the tray is smaller than one grid cell", "use a finer --resolution")
+        if 2 * self.margin_mm >= min(self.length_mm, self.width_mm):
+            raise BadInput(f"a {self.margin_mm} mm margin leaves no floor on a {self.length_mm:g}x{self.width_mm:g} tray",
+                           "pass a smaller --margin-mm")
+        for name in ("floor", "occupied"):
+            g = getattr(self, name)
+            if g is not None:
+                g = np.asarray(g, dtype=bool)
+                if g.shape != self.shape:
+                    raise BadInput(f"tray {name} grid is {g.shape}, expected {self.shape}", "resize it to the tray grid")
+                object.__setattr__(self, name, g)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the planning grid."""
+        return int(round(self.width_mm / self.mm_per_px)), int(round(self.length_mm / self.mm_per_px))
+
+    @property
+    def area_mm2(self) -> float:
+        return self.length_mm * self.width_mm
+
+    def usable(self) -> np.ndarray:
+        """Bool grid (rows, cols): True where an object may stand (inside the margin, on the floor)."""
+        rows, cols = self.shape
+        m = int(np.ceil(self.margin_mm / self.mm_per_px - 1e-9))
+        u = np.zeros((rows, cols), dtype=bool)
+        u[m : rows - m, m : cols - m] = True
+        if self.floor is not None:
+            u &= self.floor
+        return u
+
+    @property
+    def walls_are_box(self) -> bool:
+        """True when the usable region is a plain rectangle (no floor image)."""
+        return self.floor is None
+
+    def occupied_grid(self) -> np.ndarray:
+        """Bool grid (rows, cols) of what already stands on the tray (all False without a pre-occupied image)."""
+        return self.occupied.copy() if self.occupied is not None else np.zeros(self.shape, dtype=bool)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "length_mm": self.length_mm, "width_mm": self.width_mm, "mm_per_px": self.mm_per_px,
+            "margin_mm": self.margin_mm, "has_floor_mask": self.floor is not None,
+            "has_occupied_mask": self.occupied is not None,
+        }
+
+    # -- grid <-> tray frame ---------------------------------------------------------------------------------
+    def grid_to_mm(self, col: np.ndarray | float, row: np.ndarray | float) -> tuple[Any, Any]:
+        """Continuous grid coordinates (col, row; cell centres at +0.5) to tray-frame (x_mm, y_mm)."""
+        return np.multiply(col, self.mm_per_px), self.width_mm - np.multiply(row, self.mm_per_px)
+
+    def mm_to_grid(self, x_mm: np.ndarray | float, y_mm: np.ndarray | float) -> tuple[Any, Any]:
+        """Tray-frame (x_mm, y_mm) to continuous grid coordinates (col, row)."""
+        return np.divide(x_mm, self.mm_per_px), np.divide(self.width_mm - np.asarray(y_mm), self.mm_per_px)
