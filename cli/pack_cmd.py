@@ -2,8 +2,84 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from cli.common import DbOption, handles_bad_input
+from traypack.db import MaskDB
+from traypack.errors import BadInput
+from traypack.objects_file import read_objects_file
+from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size, plan_objects
+from traypack.pack.planner import DEFAULT_GAP_MM
+from traypack.pack.strategies import STRATEGIES
+from traypack.pack.tray import load_grid_image
+from traypack.plan import Plan, dumps_plan, write_atomic
+from traypack.render import render_plan, write_png
 
 
 def register(app: typer.Typer) -> None:
-    """Add the pack command to ``app``."""
+    app.command("pack")(pack)
+
+
+def print_plan_summary(plan: Plan) -> None:
+    """Print the placements table and the metrics."""
+    typer.echo(f"{'step':>4}  {'name':<28} {'x_mm':>8} {'y_mm':>8} {'yaw':>7} {'h_mm':>6}  note")
+    for p in sorted(plan.placements, key=lambda p: (p.step is None, p.step or 0)):
+        if p.placed:
+            typer.echo(f"{p.step + 1:>4}  {p.name:<28} {p.x_mm:>8.1f} {p.y_mm:>8.1f} {p.yaw_deg:>7.1f} {p.height_mm:>6.1f}")
+        else:
+            typer.echo(f"{'-':>4}  {p.name:<28} {'':>8} {'':>8} {'':>7} {p.height_mm:>6.1f}  NOT PLACED: {p.reason}")
+    m = plan.metrics
+    w, h = m["largest_free_rect_mm"]
+    typer.echo(f"placed {m['placed']}/{m['requested']} | used length {m['used_length_mm']:.0f} mm | "
+               f"fill {100 * m['fill_ratio']:.1f}% | largest free rectangle {w:.0f}x{h:.0f} mm "
+               f"({100 * m['remaining_usable_ratio']:.1f}% of the tray) | {plan.timing_ms.get('total', 0):.0f} ms")
+
+
+@handles_bad_input
+def pack(
+    names: Annotated[list[str] | None, typer.Argument(help="Object names from the DB (repeat a name for two).", show_default=False)] = None,
+    objects_file: Annotated[Path | None, typer.Option("--objects-file", help="Text file: one object name per line.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Where to write plan.json.")] = Path("plan.json"),
+    png: Annotated[Path | None, typer.Option("--png", help="Also draw the plan as a PNG.")] = None,
+    tray: Annotated[str, typer.Option("--tray", help="Inner tray size LENGTHxWIDTH in mm.")] = "370x290",
+    resolution: Annotated[float, typer.Option("--resolution", help="Planning grid, mm per cell.")] = 1.0,
+    margin_mm: Annotated[float, typer.Option("--margin-mm", help="Keep-out band along the walls, mm.")] = 0.0,
+    tray_mask: Annotated[Path | None, typer.Option("--tray-mask", help="PNG of the tray floor: white = usable (dividers black), far edge at the top.")] = None,
+    occupied: Annotated[Path | None, typer.Option("--occupied", help="PNG of what already stands on the tray: white = occupied.")] = None,
+    strategy: Annotated[str, typer.Option("--strategy", help=f"One of {', '.join(STRATEGIES)}.")] = "compact",
+    order: Annotated[str, typer.Option("--order", help="Execution order: height (lowest first), given, area.")] = "height",
+    gap_mm: Annotated[float, typer.Option("--gap-mm", help="Clearance between objects, mm.")] = DEFAULT_GAP_MM,
+    rotations: Annotated[int, typer.Option("--rotations", help="Number of evenly spaced yaws to try (24 = every 15 deg).")] = 24,
+    hand: Annotated[str, typer.Option("--hand", help="Finger clearance: hsr, none, or WIDTH,THICKNESS,OPENING in mm.")] = "hsr",
+    db: DbOption = None,
+) -> None:
+    """Plan objects onto a tray (lowest first) and write plan.json. Exit 0: all placed; 1: some unplaced; 2: bad input."""
+    requested = list(names or [])
+    if objects_file is not None:
+        requested += read_objects_file(objects_file)
+    if not requested:
+        raise BadInput("no objects to plan", "name objects as arguments or pass --objects-file")
+    length, width = parse_tray_size(tray)
+    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=parse_hand(hand))
+    t = Tray(length, width, resolution, margin_mm)
+    if tray_mask is not None or occupied is not None:
+        t = Tray(length, width, resolution, margin_mm,
+                 floor=load_grid_image(tray_mask, t.shape, "tray mask") if tray_mask else None,
+                 occupied=load_grid_image(occupied, t.shape, "occupied") if occupied else None)
+    for path, what in ((out, "--out"), (png, "--png")):
+        if path is not None and not path.parent.exists():
+            raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
+    with MaskDB.open(db) as d:
+        fps = d.footprints(requested)
+    plan = plan_objects(fps, t, settings)
+    text = dumps_plan(plan)
+    image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
+    write_atomic(out, text)
+    if image is not None and png is not None:
+        write_png(str(png), image)
+    print_plan_summary(plan)
+    typer.echo(f"wrote {out}" + (f" and {png}" if png else ""))
+    raise typer.Exit(0 if plan.metrics["placed"] == plan.metrics["requested"] else 1)

@@ -82,6 +82,9 @@ def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: S
     """Rasterise ``fp`` at every yaw of ``yaw_list``, dropping kernels identical to an earlier one."""
     fingers = None
     grasp = None
+    too_big = _too_big(fp, tray, yaw_list)
+    if too_big:
+        return ObjectKernels(fp, [], too_big, None)
     if settings.hand is not None:
         grasp, fingers, reason = settings.hand.grasp(fp)
         if reason:
@@ -95,6 +98,24 @@ def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: S
         seen.append(k)
         out.kernels.append(k)
     return out
+
+
+def _too_big(fp: Footprint, tray: Tray, yaw_list: Sequence[float]) -> str | None:
+    """A reason when ``fp`` is larger than the usable floor's bounding box at every yaw, else None."""
+    from traypack.pack.raster import _extent_mm
+
+    m = tray.margin_mm
+    room = (tray.length_mm - 2 * m, tray.width_mm - 2 * m)
+    best = None
+    for y in yaw_list:
+        e = _extent_mm(fp, y)
+        size = e.max(axis=0) - e.min(axis=0)
+        if size[0] <= room[0] + tray.mm_per_px and size[1] <= room[1] + tray.mm_per_px:
+            return None
+        best = size if best is None else best
+    assert best is not None
+    return (f"larger than the tray: {best[0]:.0f} x {best[1]:.0f} mm does not fit in "
+            f"{room[0]:g} x {room[1]:g} mm at any of {len(yaw_list)} yaws")
 
 
 def _same(a: Kernel, b: Kernel, tol: float = 0.03) -> bool:

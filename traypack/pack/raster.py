@@ -6,7 +6,8 @@ cell on tray grid cell (r0, c0) puts the centroid at grid point (c0 + cx, r0 + c
 ``x_mm = (c0 + cx) * res``, ``y_mm = width_mm - (r0 + cy) * res``.
 
 A tray cell belongs to the footprint when its centre (or a point within 0.01 cell of it) maps, through the
-placement transform of ../shared/DESIGN.md, into an object pixel of the mask. The canvas is sized from the
+placement transform of ../shared/DESIGN.md, into an object pixel of the mask; for cells coarser than the
+mask's pixels, when any of f x f sub-cell sample points does (f = ceil(cell / mask pixel)). The canvas is sized from the
 rotated mask's pixel corners, so rotation never clips the shape.
 """
 
@@ -49,6 +50,12 @@ class Kernel:
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.core.shape[0]), int(self.core.shape[1])
+
+
+def subsamples(fp: Footprint, res: float) -> int:
+    """Samples per cell side: cells coarser than the mask's pixels are sampled at the mask's own spacing, so
+    a thin part of the footprint is never lost between cell centres (a cell counts if any sample hits)."""
+    return max(1, int(np.ceil(res / fp.mm_per_px - 1e-9)))
 
 
 def _rot(yaw_deg: float) -> np.ndarray:
@@ -145,9 +152,15 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     cy = ymax / res + pad
     kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad
     kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad
-    col_mm = ((np.arange(kw) + 0.5 - cx) * res)[None, :]
-    row_mm = (-(np.arange(kh) + 0.5 - cy) * res)[:, None]
-    core = sample_footprint(fp, yaw_deg, res, col_mm, row_mm)
+    f = subsamples(fp, res)
+    sub = (np.arange(kw * f) + 0.5) / f
+    col_mm = ((sub - cx) * res)[None, :]
+    row_mm = (-((np.arange(kh * f) + 0.5) / f - cy) * res)[:, None]
+    core = sample_footprint(fp, yaw_deg, res / f, col_mm, row_mm)
+    if f > 1:
+        core = core.reshape(kh, f, kw, f).any(axis=(1, 3))
+    if not core.any():  # smaller than a cell: it still takes the cell under its centroid
+        core[min(kh - 1, int(cy)), min(kw - 1, int(cx))] = True
     if gap_px > 0:
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
         body = cv2.dilate(core.astype(np.uint8), disk).astype(bool)

@@ -90,7 +90,7 @@ class Tray:
     @property
     def shape(self) -> tuple[int, int]:
         """(rows, cols) of the planning grid."""
-        return int(round(self.width_mm / self.mm_per_px)), int(round(self.length_mm / self.mm_per_px))
+        return int(np.floor(self.width_mm / self.mm_per_px + 1e-9)), int(np.floor(self.length_mm / self.mm_per_px + 1e-9))
 
     @property
     def area_mm2(self) -> float:
