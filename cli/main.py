@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import collect_cmd, db_cmd, frames_cmd, pack_cmd
+from cli import collect_cmd, db_cmd, demo_cmd, frames_cmd, pack_cmd
 
 app = typer.Typer(
     name="traypack",
@@ -18,6 +18,7 @@ db_cmd.register(app)
 pack_cmd.register(app)
 collect_cmd.register(app)
 frames_cmd.register(app)
+demo_cmd.register(app)
 
 
 def main() -> None:
