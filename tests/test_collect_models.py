@@ -64,12 +64,54 @@ def _save_tiny_sam(folder: Path) -> None:
                               SamPromptEncoderConfig, SamVisionConfig)
 
     vc = SamVisionConfig(hidden_size=16, num_hidden_layers=1, num_attention_heads=2, mlp_dim=32, image_size=64,
-                         patch_size=16, output_channels=8, window_size=2, global_attn_indexes=[0], num_pos_feats=4)
+                         patch_size=16, output_channels=8, window_size=2, global_attn_indexes=[0], num_pos_feats=4,
+                         initializer_range=1.0)
     pc = SamPromptEncoderConfig(hidden_size=8, image_size=64, patch_size=16, mask_input_channels=4)
     mc = SamMaskDecoderConfig(hidden_size=8, num_hidden_layers=1, num_attention_heads=2, mlp_dim=16, iou_head_hidden_dim=8)
     torch.manual_seed(1)
-    SamModel(SamConfig(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc)).eval().save_pretrained(folder)
+    # initializer_range 1.0 (not 0.02): mask logits of order 1, so thresholding at 0 is not decided by rounding
+    cfg = SamConfig(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc, initializer_range=1.0)
+    SamModel(cfg).eval().save_pretrained(folder)
     SamProcessor(SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64})).save_pretrained(folder)
+
+
+def _save_tiny_sam_hq(folder: Path) -> None:
+    from transformers import (SamHQConfig, SamHQMaskDecoderConfig, SamHQModel, SamHQProcessor, SamHQPromptEncoderConfig,
+                              SamHQVisionConfig, SamImageProcessor)
+
+    vc = SamHQVisionConfig(hidden_size=16, num_hidden_layers=1, num_attention_heads=2, mlp_dim=32, image_size=64,
+                           patch_size=16, output_channels=8, window_size=2, global_attn_indexes=[0], num_pos_feats=4,
+                           initializer_range=1.0)
+    pc = SamHQPromptEncoderConfig(hidden_size=8, image_size=64, patch_size=16, mask_input_channels=4)
+    mc = SamHQMaskDecoderConfig(hidden_size=8, num_hidden_layers=1, num_attention_heads=2, mlp_dim=16,
+                                iou_head_hidden_dim=8, vit_dim=16)
+    torch.manual_seed(3)
+    SamHQModel(SamHQConfig(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc,
+                           initializer_range=1.0)).eval().save_pretrained(folder)
+    SamHQProcessor(SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64})).save_pretrained(folder)
+
+
+def _save_tiny_sam2(folder: Path) -> None:
+    from transformers import (Sam2Config, Sam2HieraDetConfig, Sam2ImageProcessor, Sam2MaskDecoderConfig, Sam2Model,
+                              Sam2Processor, Sam2PromptEncoderConfig, Sam2VisionConfig)
+
+    # 64 px input, patch stride 4 -> feature maps 16, 8, 4; no global block on a pooling block (transformers needs that)
+    bb = Sam2HieraDetConfig(
+        hidden_size=8, num_attention_heads=1, image_size=[64, 64], patch_kernel_size=[7, 7], patch_stride=[4, 4],
+        patch_padding=[3, 3], query_stride=[2, 2], window_positional_embedding_background_size=[2, 2],
+        num_query_pool_stages=3, blocks_per_stage=[1, 1, 2, 1], embed_dim_per_stage=[8, 16, 32, 64],
+        num_attention_heads_per_stage=[1, 1, 1, 1], window_size_per_stage=[4, 4, 2, 2], global_attention_blocks=[3],
+        initializer_range=1.0,
+    )
+    vc = Sam2VisionConfig(backbone_config=bb, backbone_channel_list=[64, 32, 16, 8],
+                          backbone_feature_sizes=[[16, 16], [8, 8], [4, 4]], fpn_hidden_size=16, initializer_range=1.0)
+    pc = Sam2PromptEncoderConfig(hidden_size=16, image_size=64, patch_size=16, mask_input_channels=4)
+    mc = Sam2MaskDecoderConfig(hidden_size=16, mlp_dim=32, num_hidden_layers=1, num_attention_heads=2, iou_head_hidden_dim=8)
+    torch.manual_seed(4)
+    Sam2Model(Sam2Config(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc,
+                         initializer_range=1.0)).eval().save_pretrained(folder)
+    Sam2Processor(Sam2ImageProcessor(size={"height": 64, "width": 64},
+                                     mask_size={"height": 16, "width": 16})).save_pretrained(folder)
 
 
 def _tiny_segment_anything_sam(embed_dim: int = 16):
@@ -135,6 +177,24 @@ def test_importing_traypack_and_the_backends_never_imports_torch() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
+def test_without_the_ml_extra_the_error_names_it() -> None:
+    code = (
+        "import sys\n"
+        "sys.modules['torch'] = None  # import torch now raises ImportError, as on a base install\n"
+        "from traypack.errors import BadInput\n"
+        "from traypack.collect.langsam import LangSamSegmenter\n"
+        "from traypack.collect.sam_checkpoint import SamCheckpointSegmenter\n"
+        "for make in (lambda: LangSamSegmenter(None, None), lambda: SamCheckpointSegmenter('x.pth')):\n"
+        "    try:\n"
+        "        make()\n"
+        "    except BadInput as e:\n"
+        "        assert \"pip install 'traypack[ml]'\" in str(e) and 'torch' in str(e), str(e)\n"
+        "    else:\n"
+        "        raise AssertionError('no error without torch')\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
 def test_prompt_is_normalised_like_lang_sam() -> None:
     assert normalize_prompt("  Red   Mug ") == "red mug."
     assert normalize_prompt("mug. banana.") == "mug. banana."
@@ -189,7 +249,9 @@ def test_box_hint_keeps_only_detections_centred_in_it(langsam_all: LangSamSegmen
     c = [((s.box[0] + s.box[2]) / 2, (s.box[1] + s.box[3]) / 2) for s in every]
     hint = (0.0, 0.0, float(np.median([x for x, _ in c])), float(H))
     inside = langsam_all.segment(image, "mug", box=hint)
-    assert len(inside) == sum(x <= hint[2] for x, _ in c) < len(every) or len(inside) == len(every)
+    expected = sum(x <= hint[2] for x, _ in c)
+    assert 0 < expected < len(every), "the hint must split the random detections for this test to mean anything"
+    assert len(inside) == expected
     assert all((s.box[0] + s.box[2]) / 2 <= hint[2] for s in inside)
     with pytest.raises(BadInput, match="box hint"):
         langsam_all.segment(image, "mug", box=(500, 500, 600, 600))
@@ -209,6 +271,24 @@ def test_sam_masks_follow_their_boxes(langsam_all: LangSamSegmenter, image: np.n
     np.testing.assert_allclose(chunked_scores, scores, rtol=1e-5, atol=1e-6)
     empty, empty_scores = sam.masks(image, [])
     assert empty.shape == (0, H, W) and empty_scores.shape == (0,)
+
+
+@pytest.mark.parametrize("variant", ["sam_hq", "sam2"])
+def test_sam_variant_is_picked_by_the_config_model_type(variant: str, models: dict[str, Path], image: np.ndarray,
+                                                        tmp_path: Path) -> None:
+    cls = {"sam_hq": "SamHQModel", "sam2": "Sam2Model"}[variant]
+    if not hasattr(transformers, cls):
+        pytest.skip(f"transformers {transformers.__version__} has no {cls}")
+    folder = tmp_path / variant
+    {"sam_hq": _save_tiny_sam_hq, "sam2": _save_tiny_sam2}[variant](folder)
+    seg = LangSamSegmenter(detector=str(models["detector"]), sam=str(folder), box_threshold=0.0)
+    assert type(seg.sam.model).__name__ == cls and seg.settings()["sam_model_type"] == variant
+    boxes = [(2.0, 3.0, 30.0, 40.0), (20.0, 12.0, 44.0, 36.0)]
+    masks, scores = seg.sam.masks(image, boxes)
+    assert masks.shape == (2, H, W) and masks.dtype == bool and scores.shape == (2,)
+    np.testing.assert_array_equal(seg.sam.masks(image, boxes[::-1])[0], masks[::-1])
+    segs = seg.segment(image, "mug")
+    assert segs and all(s.mask.shape == (H, W) and s.mask.dtype == bool for s in segs)
 
 
 def test_langsam_rejects_bad_images(langsam_all: LangSamSegmenter) -> None:
