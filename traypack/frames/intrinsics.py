@@ -36,8 +36,8 @@ class CameraIntrinsics:
     def check_image(self, shape: tuple[int, ...], image_name: str = "image") -> None:
         """Refuse an image (shape (H, W[, C])) whose size does not fit these intrinsics.
 
-        With a stored size the sizes must be equal; without one the principal point must lie in the central
-        half of the image (a 1280x960 calibration on a 640x480 image fails that).
+        With a stored size the sizes must be equal; without one the principal point must lie in the middle 40 %
+        of the image in both directions (a 1280x960 calibration on a 640x480 image fails that).
         """
         h, w = int(shape[0]), int(shape[1])
         fix = "pass the intrinsics calibrated for this camera and resolution"
@@ -47,7 +47,7 @@ class CameraIntrinsics:
                                f"{self.width}x{self.height}", fix)
             return
         cx, cy = self.K[0, 2], self.K[1, 2]
-        if not (0.25 * w <= cx <= 0.75 * w and 0.25 * h <= cy <= 0.75 * h):
+        if not (0.3 * w <= cx <= 0.7 * w and 0.3 * h <= cy <= 0.7 * h):
             raise BadInput(f"{image_name} is {w}x{h} px but the intrinsics {self.source} put the principal point at "
                            f"({cx:.0f}, {cy:.0f})", fix)
 

@@ -209,3 +209,28 @@ def random_view(rng: np.random.Generator, calib: TrayCalibration, intrinsics: Ca
                 markers_visible(corners, intrinsics.width, intrinsics.height):
             return T
     raise ValueError(f"no view at {distance_m} m shows every marker")
+
+
+def render_texture(texture: np.ndarray, px_per_m: float, intrinsics: CameraIntrinsics, T_camera_plane: np.ndarray,
+                   supersample: int = 3, background: float = 60.0, blur_sigma_px: float = 0.0,
+                   noise_sigma: float = 0.0, seed: int = 0) -> np.ndarray:
+    """Render a flat picture (``texture`` (h, w) uint8) lying in a plane seen by an ideal pinhole camera.
+
+    Texture pixel centre (u + 0.5, v + 0.5) / ``px_per_m`` lies at plane point (x, -y) in metres (columns along
+    +x, rows along -y, z towards the camera as in the tray frame); ``T_camera_plane`` (4, 4) places the plane.
+    Returns a (H, W) uint8 image.
+    """
+    assert intrinsics.width is not None and intrinsics.height is not None
+    s = int(supersample)
+    Kh = _supersample_K(intrinsics.K, s)
+    A = np.array([[1 / px_per_m, 0, 0.5 / px_per_m], [0, -1 / px_per_m, -0.5 / px_per_m], [0, 0, 1]])
+    Hm = Kh @ np.column_stack([T_camera_plane[:3, 0], T_camera_plane[:3, 1], T_camera_plane[:3, 3]]) @ A
+    size = (intrinsics.width * s, intrinsics.height * s)
+    hi = cv2.warpPerspective(texture.astype(np.float32), Hm, size, flags=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
+    img = cv2.resize(hi, (intrinsics.width, intrinsics.height), interpolation=cv2.INTER_AREA)
+    if blur_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
+    if noise_sigma > 0:
+        img = img + np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape).astype(np.float32)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
