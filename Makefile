@@ -14,7 +14,7 @@ $(VENV)/.base-installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.all-installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e '.[test,ml]'
+	$(BIN)/pip install -q -e '.[test,ml,sparrow]'
 	touch $(VENV)/.base-installed $@
 
 install-base: $(VENV)/.base-installed
