@@ -92,3 +92,23 @@ def test_kernel_contains_every_centre_sampled_cell() -> None:
         exact = sample_footprint(fp, yaw, 1.0, ((np.arange(kw) + 0.5 - k.cx))[None], (-(np.arange(kh) + 0.5 - k.cy))[:, None], eps=0)
         assert not (exact & ~k.core).any()
         assert k.core.sum() <= exact.sum() * 1.1 + 10
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cropped_engine_agrees_with_full_tray(seed: int) -> None:
+    """A crop toward x = 0 answers exactly the positions whose kernel lies inside it."""
+    rng = np.random.default_rng(100 + seed)
+    tray = Tray(120.0, 70.0, 1.0, 1.0)
+    fp = Footprint("blob", random_blob(rng, 14), 1.0, 10.0)
+    kernels = [rasterise(fp, yaw, 1.0, gap_mm=1.0) for yaw in (0.0, 50.0)]
+    full = FeasibilityEngine(tray, pad_for(kernels))
+    crop = FeasibilityEngine(tray, pad_for(kernels), cols=60)
+    occ = rng.random(tray.shape) < 0.01
+    full.set_state(occ)
+    crop.set_state(occ)
+    for k in kernels:
+        a, b = full.feasible(k), crop.feasible(k)
+        assert (a.r_off, a.c_off) == (b.r_off, b.c_off)
+        assert np.array_equal(a.ok[:, : b.ok.shape[1]], b.ok)
+        assert b.ok.shape[1] == 60 - k.shape[1] - b.c_off + 1
+        assert np.array_equal(b.ok, naive_feasible(crop, k))

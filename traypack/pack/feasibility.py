@@ -49,21 +49,25 @@ class Feasible:
 class FeasibilityEngine:
     """Exact all-positions feasibility on one tray. See the module docstring."""
 
-    def __init__(self, tray: Tray, pad: int) -> None:
+    def __init__(self, tray: Tray, pad: int, cols: int | None = None) -> None:
+        """``cols``: keep only the first ``cols`` padded columns (a crop toward x = 0). Positions whose kernel
+        lies inside the crop are answered exactly; the others are not offered."""
         self.tray = tray
         self.pad = int(pad)
-        rows, cols = tray.shape
+        rows, tcols = tray.shape
         p = self.pad
-        self.grid_shape = (rows + 2 * p, cols + 2 * p)
+        self.full_shape = (rows + 2 * p, tcols + 2 * p)
+        self.cols = self.full_shape[1] if cols is None else max(1, min(int(cols), self.full_shape[1]))
+        self.grid_shape = (self.full_shape[0], self.cols)
         self.dft_shape = (cv2.getOptimalDFTSize(self.grid_shape[0]), cv2.getOptimalDFTSize(self.grid_shape[1]))
-        walls = np.ones(self.grid_shape, dtype=bool)
-        walls[p : p + rows, p : p + cols] = ~tray.usable()
-        self.walls = walls
+        walls = np.ones(self.full_shape, dtype=bool)
+        walls[p : p + rows, p : p + tcols] = ~tray.usable()
+        self.walls = walls[:, : self.cols].copy()
         usable = tray.usable()
         ys, xs = np.nonzero(usable)
-        # bounding box of the usable floor in padded coordinates (half-open)
-        self.usable_box = (int(xs.min()) + p, int(xs.max()) + 1 + p, int(ys.min()) + p, int(ys.max()) + 1 + p)
-        self._walls_spec = None if tray.walls_are_box else self._spectrum(walls)
+        # bounding box of the usable floor in padded coordinates (half-open), clipped to the crop
+        self.usable_box = (int(xs.min()) + p, min(self.cols, int(xs.max()) + 1 + p), int(ys.min()) + p, int(ys.max()) + 1 + p)
+        self._walls_spec = None if tray.walls_are_box else self._spectrum(self.walls)
         self._spec_cache: dict[tuple[int, str], np.ndarray] = {}
         self._keep: list[Kernel] = []
         self.objects = np.zeros(self.grid_shape, dtype=bool)
@@ -92,12 +96,15 @@ class FeasibilityEngine:
 
     # -- state -------------------------------------------------------------------------------------------------
     def _padded(self, grid: np.ndarray | None) -> np.ndarray:
+        """A tray-sized or full padded-size bool grid as this engine's (cropped) padded grid."""
         rows, cols = self.tray.shape
         p = self.pad
-        out = np.zeros(self.grid_shape, dtype=bool)
+        if grid is not None and grid.shape == self.full_shape:
+            return grid[:, : self.cols].copy()
+        full = np.zeros(self.full_shape, dtype=bool)
         if grid is not None:
-            out[p : p + rows, p : p + cols] = grid[p : p + rows, p : p + cols] if grid.shape == self.grid_shape else grid
-        return out
+            full[p : p + rows, p : p + cols] = grid
+        return full[:, : self.cols].copy()
 
     def set_state(self, objects: np.ndarray, earlier: np.ndarray | None = None,
                   later_fingers: np.ndarray | None = None) -> None:

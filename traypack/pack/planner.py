@@ -90,9 +90,27 @@ def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: S
         if reason:
             return ObjectKernels(fp, [], reason, grasp)
     out = ObjectKernels(fp, [], None, grasp)
+    res, gap = tray.mm_per_px, settings.gap_mm
+    made: dict[float, Kernel] = {}
+
+    def kern(y: float) -> Kernel:
+        if y not in made:
+            made[y] = rasterise(fp, y, res, gap, fingers_mm=fingers)
+        return made[y]
+
+    todo = list(yaw_list)
+    if dedupe and len(todo) > 1:
+        # symmetry probes: a shape that looks the same turned by 180, 90 or any angle needs fewer yaws
+        k0 = kern(todo[0])
+        if all(_same(k0, kern(todo[0] + a)) for a in (todo[1] - todo[0], 45.0, 90.0)):
+            todo = todo[:1]
+        elif _same(k0, kern(todo[0] + 90.0)):
+            todo = [y for y in todo if y - todo[0] < 90.0 - 1e-9]
+        elif _same(k0, kern(todo[0] + 180.0)):
+            todo = [y for y in todo if y - todo[0] < 180.0 - 1e-9]
     seen: list[Kernel] = []
-    for y in yaw_list:
-        k = rasterise(fp, y, tray.mm_per_px, settings.gap_mm, fingers_mm=fingers)
+    for y in todo:
+        k = kern(y)
         if dedupe and any(_same(k, s) for s in seen):
             continue
         seen.append(k)
@@ -171,6 +189,7 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
     t_raster = time.perf_counter()
     engine = FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels]))
     rank = {i: r for r, i in enumerate(order)}
+    pool = EnginePool(engine)
     if settings.strategy == "compact":
         builds = construction_orders(footprints, order, settings)
     else:
@@ -178,7 +197,7 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
     best: tuple[tuple[float, ...], list[tuple[Kernel, int, int] | None]] | None = None
     for build in builds:
         choose = {"first-fit": first_fit, "bottom-left": bottom_left, "compact": Compact()}[settings.strategy]
-        layout = construct(objs, build, rank, engine, choose)
+        layout = construct(objs, build, rank, pool if settings.strategy == "compact" else engine, choose)
         key = layout_key(engine, layout)
         if best is None or key < best[0]:
             best = (key, layout)
@@ -218,13 +237,14 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
         placements=[p for p in placements if p is not None], metrics=metrics,
         timing_ms={"rasterise": round((t_raster - t0) * 1e3, 2), "place": round((t_place - t_raster) * 1e3, 2),
                    "metrics": round((t_end - t_place) * 1e3, 2), "total": round((t_end - t0) * 1e3, 2),
-                   "feasibility_queries": engine.queries},
+                   "feasibility_queries": engine.queries + sum(e.queries for e in pool._crops.values())},
         settings=settings.to_json(),
     )
 
 
 def construction_orders(fps: Sequence[Footprint], exec_order: list[int], settings: PackSettings) -> list[list[int]]:
-    """Orders in which the default strategy builds candidate layouts (the best one is kept).
+    """Orders in which the default strategy builds candidate layouts (the best one is kept): largest area
+    first and longest side first (building in execution order was never better on the YCB sets measured).
 
     Building order is not execution order: the plan is always executed in ``exec_order``; the finger
     clearance is kept against the objects executed earlier whatever order the layout was built in.
@@ -235,34 +255,63 @@ def construction_orders(fps: Sequence[Footprint], exec_order: list[int], setting
         return max(h, w) * fps[i].mm_per_px
     long_first = sorted(exec_order, key=lambda i: (-longest(i), exec_order.index(i)))
     out: list[list[int]] = []
-    for o in (area, list(exec_order), long_first):
+    for o in (area, long_first):
         if o not in out:
             out.append(o)
     return out
 
 
+class EnginePool:
+    """Feasibility engines cropped toward x = 0 (widths rounded up to multiples of ``step`` cells), sharing one
+    tray: a layout that fills the tray from x = 0 only needs the columns up to its used length plus one object,
+    and a narrower grid is a cheaper DFT. Each engine keeps its own kernel-spectrum cache."""
+
+    def __init__(self, full: FeasibilityEngine, step: int = 48) -> None:
+        self.full = full
+        self.step = step
+        self._crops: dict[int, FeasibilityEngine] = {}
+
+    def crop(self, cols: int) -> FeasibilityEngine:
+        cols = int(np.ceil(cols / self.step) * self.step)
+        if cols >= self.full.full_shape[1]:
+            return self.full
+        eng = self._crops.get(cols)
+        if eng is None:
+            eng = FeasibilityEngine(self.full.tray, self.full.pad, cols=cols)
+            self._crops[cols] = eng
+        return eng
+
+
 def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[int, int],
-              engine: FeasibilityEngine, choose: Any) -> list[tuple[Kernel, int, int] | None]:
+              engine: FeasibilityEngine | EnginePool, choose: Any) -> list[tuple[Kernel, int, int] | None]:
     """Place the objects in ``build`` order; ``rank[i]`` is object i's execution step.
+
+    With an :class:`EnginePool` and the :class:`Compact` strategy each step first asks a crop of the tray just
+    wide enough for the used length plus this object; the answer is kept only when it is provably the one the
+    whole tray would give (every position outside the crop ends further right than the chosen one plus the
+    strategy's tolerance), else the whole tray is asked.
 
     Returns, per object index, its (kernel, padded r0, padded c0), or None where it found no position.
     """
-    tray = engine.tray
-    base = engine._padded(tray.occupied_grid())
+    pool = engine if isinstance(engine, EnginePool) else None
+    full = pool.full if pool else engine
+    assert isinstance(full, FeasibilityEngine)
+    tray = full.tray
+    base = full._padded(tray.occupied_grid())
     layout: list[tuple[Kernel, int, int] | None] = [None] * len(objs)
-    cores = np.zeros(engine.grid_shape, dtype=bool)
-    used_hi = engine.pad
+    cores = np.zeros(full.grid_shape, dtype=bool)
+    used_hi = full.pad
     placed: list[int] = []
+    tol = getattr(choose, "tol_px", None)
     for i in build:
         o = objs[i]
         if o.reason or not o.kernels:
             continue
         later = [j for j in placed if rank[j] > rank[i]]
-        if not later:
-            engine.set_state(base | cores)
-        else:
+        earlier_g = later_f = None
+        if later:
             earlier_g = base.copy()
-            later_f = np.zeros(engine.grid_shape, dtype=bool)
+            later_f = np.zeros(full.grid_shape, dtype=bool)
             for j in placed:
                 k, r0, c0 = layout[j]  # type: ignore[misc]
                 kh, kw = k.shape
@@ -270,9 +319,24 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
                     earlier_g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
                 elif k.fingers is not None:
                     later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
-            engine.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
-        feas = [engine.feasible(k) for k in o.kernels]
-        choice: Choice | None = choose(engine, feas, PackState(used_hi=used_hi))
+        engines = [full]
+        overhang = max(k.shape[1] - k.bbox[1] for k in o.kernels)
+        if pool is not None and tol is not None:
+            width = min(k.bbox[1] - k.bbox[0] for k in o.kernels)
+            eng = pool.crop(used_hi + width + tol + overhang + 1)
+            if eng is not full:
+                engines = [eng, full]
+        choice: Choice | None = None
+        for eng in engines:
+            eng.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
+            feas = [eng.feasible(k) for k in o.kernels]
+            choice = choose(eng, feas, PackState(used_hi=used_hi))
+            if eng is full:
+                break
+            if choice is not None:
+                new_len = max(used_hi, choice.c0 + choice.kernel.bbox[1])
+                if new_len + tol <= eng.cols - overhang:
+                    break  # provably the whole tray's answer
         if choice is None:
             continue
         k, r0, c0 = choice.kernel, choice.r0, choice.c0
