@@ -21,11 +21,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from traypack.frames.detect import MarkerDetector  # noqa: E402
-from traypack.frames.localize import LocalizeSettings, localize  # noqa: E402
-from traypack.frames.pose import estimate_tray_pose  # noqa: E402
-from traypack.frames.render import camera_view, random_view, render_scene  # noqa: E402
-from traypack.frames.scenes import sample_plan, synth_camera, target, tray_corner_errors_mm  # noqa: E402
+from traypack.frames.detect import MarkerDetector
+from traypack.frames.localize import LocalizeSettings, localize
+from traypack.frames.pose import estimate_tray_pose
+from traypack.frames.render import camera_view, random_view, render_scene
+from traypack.frames.scenes import (
+    sample_plan,
+    synth_camera,
+    target,
+    tray_corner_errors_mm,
+)
 
 
 def accuracy(n_markers: int, distance: float, views: int, seed: int, refinement: str = "apriltag") -> dict[str, object]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from datetime import UTC
 from pathlib import Path
 from typing import Annotated
 
@@ -48,7 +49,12 @@ def marker(
 ) -> None:
     """Write a printable ArUco marker (or a whole tray sheet) at true size."""
     from traypack.frames.calibration import read_tray_calibration
-    from traypack.frames.markers import load_dictionary, png_with_dpi, printable_marker, tray_sheet
+    from traypack.frames.markers import (
+        load_dictionary,
+        png_with_dpi,
+        printable_marker,
+        tray_sheet,
+    )
 
     _check_out_dir(out)
     if dpi <= 0 or size_mm <= 0 or margin_mm < 0:
@@ -85,7 +91,7 @@ def calibrate_camera(
     min_corners: Annotated[int, typer.Option(help="Photos with fewer ChArUco corners are skipped.")] = 8,
 ) -> None:
     """Camera intrinsics from ChArUco photos; writes the OpenCV YAML and prints the reprojection error."""
-    from datetime import datetime, timezone
+    from datetime import datetime
 
     from traypack.frames.charuco import CharucoBoardSpec, calibrate_charuco, read_images
 
@@ -96,7 +102,7 @@ def calibrate_camera(
     text = res.intrinsics.to_opencv_yaml({
         "avg_reprojection_error": res.rms_px, "images_used": used,
         "board": f"charuco {squares_x}x{squares_y} squares {square_mm:g} mm, markers {marker_mm:g} mm, {dictionary}",
-        "calibration_time": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "calibration_time": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     })
     write_atomic(out, text)
     K = res.intrinsics.K

@@ -18,8 +18,19 @@ from traypack.frames.charuco import CharucoBoardSpec
 from traypack.frames.detect import MarkerDetector
 from traypack.frames.intrinsics import pinhole, read_intrinsics
 from traypack.frames.markers import load_dictionary
-from traypack.frames.render import camera_view, random_view, render_scene, render_texture
-from traypack.frames.scenes import SceneFiles, sample_plan, synth_camera, target, write_inputs
+from traypack.frames.render import (
+    camera_view,
+    random_view,
+    render_scene,
+    render_texture,
+)
+from traypack.frames.scenes import (
+    SceneFiles,
+    sample_plan,
+    synth_camera,
+    target,
+    write_inputs,
+)
 
 runner = CliRunner()
 ARUCO = Path(__file__).parents[1].parent / "shared" / "aruco"

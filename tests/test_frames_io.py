@@ -17,8 +17,15 @@ from traypack.frames.intrinsics import CameraIntrinsics, read_intrinsics
 from traypack.frames.pose import combine_estimates
 from traypack.frames.poses import T_object_hand, plan_poses
 from traypack.frames.scenes import sample_plan, target
-from traypack.frames.transforms import (T_from_position_quaternion, apply_T, inv_T, make_T, position_quaternion,
-                                        rvec_tvec_from_T, T_from_rvec_tvec)
+from traypack.frames.transforms import (
+    T_from_position_quaternion,
+    T_from_rvec_tvec,
+    apply_T,
+    inv_T,
+    make_T,
+    position_quaternion,
+    rvec_tvec_from_T,
+)
 
 ARUCO = Path(__file__).parents[1].parent / "shared" / "aruco"
 needs_aruco = pytest.mark.skipif(not ARUCO.is_dir(), reason=f"../shared/aruco is absent ({ARUCO})")

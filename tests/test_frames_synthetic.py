@@ -17,7 +17,13 @@ from cli.main import app
 from traypack.frames.detect import MarkerDetector
 from traypack.frames.pose import estimate_tray_pose
 from traypack.frames.render import camera_view, project, random_view, render_scene
-from traypack.frames.scenes import sample_plan, synth_camera, target, tray_corner_errors_mm, write_inputs
+from traypack.frames.scenes import (
+    sample_plan,
+    synth_camera,
+    target,
+    tray_corner_errors_mm,
+    write_inputs,
+)
 from traypack.frames.transforms import T_from_position_quaternion, make_T
 
 runner = CliRunner()

@@ -73,7 +73,7 @@ def calibrate_charuco(images: list[tuple[str, np.ndarray]], spec: CharucoBoardSp
     objs, imgs, counts = [], [], {}
     for name, im in images:
         ip, op = detect_charuco(im, spec)
-        counts[name] = int(len(ip)) if len(ip) >= min_corners else 0
+        counts[name] = len(ip) if len(ip) >= min_corners else 0
         if len(ip) >= min_corners:
             imgs.append(ip.reshape(-1, 1, 2))
             objs.append(op.reshape(-1, 1, 3))

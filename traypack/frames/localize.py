@@ -20,8 +20,14 @@ from traypack.frames.calibration import TrayCalibration
 from traypack.frames.detect import MarkerDetector
 from traypack.frames.extrinsics import Extrinsics
 from traypack.frames.intrinsics import CameraIntrinsics
-from traypack.frames.pose import AMBIGUITY_RATIO, CombinedPose, TrayPoseEstimate, combine_estimates, estimate_tray_pose
-from traypack.frames.poses import ObjectPose, pose_stamped, plan_poses, transform_json
+from traypack.frames.pose import (
+    AMBIGUITY_RATIO,
+    CombinedPose,
+    TrayPoseEstimate,
+    combine_estimates,
+    estimate_tray_pose,
+)
+from traypack.frames.poses import ObjectPose, plan_poses, pose_stamped, transform_json
 from traypack.plan import Plan
 
 SCHEMA = "traypack.poses/1"

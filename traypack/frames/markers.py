@@ -69,7 +69,7 @@ def check_marker_id(d: cv2.aruco.Dictionary, marker_id: int) -> None:
 
 def mm_to_px(mm: float, dpi: float) -> int:
     """Millimetres to a whole number of printer pixels at ``dpi``."""
-    return int(round(mm / MM_PER_INCH * dpi))
+    return round(mm / MM_PER_INCH * dpi)
 
 
 def marker_image(d: cv2.aruco.Dictionary, marker_id: int, side_px: int) -> np.ndarray:
@@ -136,7 +136,7 @@ def tray_sheet(calib: TrayCalibration, dpi: float, margin_mm: float = 10.0) -> t
     outline = to_px(pts[0])
     cv2.polylines(sheet, [np.round(outline * 16).astype(np.int32).reshape(-1, 1, 2)], True, 170, 1, cv2.LINE_AA, shift=4)
     o = to_px(np.zeros((1, 2)))[0]
-    cv2.drawMarker(sheet, (int(round(o[0])), int(round(o[1]))), 120, cv2.MARKER_CROSS, max(8, int(10 * ppm)), 1)
+    cv2.drawMarker(sheet, (round(o[0]), round(o[1])), 120, cv2.MARKER_CROSS, max(8, int(10 * ppm)), 1)
     for m in calib.markers:
         side = mm_to_px(m.size_mm, dpi)
         img = marker_image(d, m.id, side)

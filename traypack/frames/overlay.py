@@ -3,6 +3,7 @@ projected into the camera image with the estimated ``T_camera_tray`` (so a mispl
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import cv2
@@ -35,7 +36,7 @@ def footprint_outline_tray_mm(fp: Footprint, p: Placement) -> list[np.ndarray]:
 def _densify(poly_mm: np.ndarray, step_mm: float = 5.0, closed: bool = True) -> np.ndarray:
     pts = np.vstack([poly_mm, poly_mm[:1]]) if closed else poly_mm
     out = []
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+    for a, b in itertools.pairwise(pts):
         n = max(1, int(np.ceil(np.linalg.norm(b - a) / step_mm)))
         out.append(a + (b - a) * np.linspace(0, 1, n, endpoint=False)[:, None])
     out.append(pts[-1:])
@@ -78,7 +79,7 @@ def draw_overlay(image: np.ndarray, intr: CameraIntrinsics, calib: TrayCalibrati
                     _polyline(img, T_camera_tray, intr, c, (255, 0, 255), 2)
             uv = project_points(T_camera_tray, np.array([[p.x_mm / 1000, p.y_mm / 1000, 0.0]]), intr)[0]
             if np.all(np.isfinite(uv)):
-                c = (int(round(uv[0])), int(round(uv[1])))
+                c = (round(uv[0]), round(uv[1]))
                 cv2.drawMarker(img, c, (255, 0, 255), cv2.MARKER_CROSS, 14, 2)
                 cv2.putText(img, f"{p.step}:{p.name}", (c[0] + 6, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                             (255, 0, 255), 1, cv2.LINE_AA)

@@ -20,7 +20,13 @@ from traypack.errors import BadInput
 from traypack.frames.calibration import TrayCalibration
 from traypack.frames.detect import MarkerDetection
 from traypack.frames.intrinsics import CameraIntrinsics
-from traypack.frames.transforms import T_from_rvec_tvec, apply_T, inv_T, rotation_angle_deg, rvec_tvec_from_T
+from traypack.frames.transforms import (
+    T_from_rvec_tvec,
+    apply_T,
+    inv_T,
+    rotation_angle_deg,
+    rvec_tvec_from_T,
+)
 
 AMBIGUITY_RATIO = 2.0
 NOISE_FLOOR_PX = 0.3

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from traypack.frames.transforms import T_tray_planar, make_T, position_quaternion
-from traypack.plan import Plan, Placement
+from traypack.plan import Placement, Plan
 
 T_OBJECT_HAND_ROT = make_T(Rotation.from_euler("x", 180, degrees=True))
 

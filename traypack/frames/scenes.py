@@ -8,7 +8,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from traypack.frames.calibration import TrayCalibration, four_marker_tray, single_marker_tray
+from traypack.frames.calibration import (
+    TrayCalibration,
+    four_marker_tray,
+    single_marker_tray,
+)
 from traypack.frames.intrinsics import CameraIntrinsics, pinhole
 from traypack.frames.transforms import apply_T
 from traypack.plan import Placement, Plan, write_plan
