@@ -157,3 +157,19 @@ def test_tray_mask_and_occupied_images(catalog_db: Path, tmp_path: Path) -> None
         fps = db.footprints(DEMO)
     v = check_plan(read_plan(out), fps, tray, hand=HSR, gap_mm=2.0)
     assert v.ok, v.problems
+
+
+def test_pack_and_db_never_import_torch(catalog_db: Path, tmp_path: Path) -> None:
+    code = (
+        "import sys\n"
+        "from typer.testing import CliRunner\n"
+        "from cli.main import app\n"
+        f"r = CliRunner().invoke(app, ['pack', '--db', {str(catalog_db)!r}, '025_mug', '--out', {str(tmp_path / 'p.json')!r}])\n"
+        f"r2 = CliRunner().invoke(app, ['db', 'list', '--db', {str(catalog_db)!r}])\n"
+        "assert r.exit_code == 0 and r2.exit_code == 0, (r.output, r2.output)\n"
+        "bad = sorted(m for m in ('torch', 'transformers', 'torchvision', 'segment_anything') if m in sys.modules)\n"
+        "print('IMPORTED:' + ','.join(bad))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert "IMPORTED:\n" in r.stdout, r.stdout
