@@ -134,8 +134,14 @@ def export_folder(db: MaskDB, folder: str | os.PathLike[str], overwrite: bool = 
         with (tmp / "index.csv").open("w", newline="", encoding="utf-8") as f:
             w = csv.DictWriter(f, fieldnames=EXPORT_COLUMNS, lineterminator="\n")
             w.writeheader()
+            used: set[str] = set()
             for r in rows:
-                fname = re.sub(r"[^A-Za-z0-9_.-]", "_", r.name) + ".png"
+                stem = re.sub(r"[^A-Za-z0-9_.-]", "_", r.name)
+                fname, n = stem + ".png", 1
+                while fname.lower() in used:  # names that differ only in odd characters or case
+                    n += 1
+                    fname = f"{stem}_{n}.png"
+                used.add(fname.lower())
                 (tmp / fname).write_bytes(r.mask_png)
                 w.writerow({
                     "name": r.name, "ycb_id": r.ycb_id or "", "prompt": r.prompt or "",
