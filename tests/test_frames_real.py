@@ -108,3 +108,37 @@ def test_several_real_markers_pose_ignores_unknown_ids() -> None:
     assert est.used_ids == [40, 62]
     assert est.ignored_ids == [23, 98, 124, 203]
     assert est.reprojection_rms_px < 1.0
+
+
+def test_localize_cli_on_the_real_photo(tmp_path: Path) -> None:
+    """`traypack localize` with marker 40 of the photo as a one-marker tray target (origin at its centre)."""
+    import json
+
+    import yaml
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from traypack.frames.scenes import sample_plan
+    from traypack.plan import write_plan
+
+    tray = tmp_path / "tray.yml"
+    tray.write_text(yaml.safe_dump({"tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250",
+                                    "marker_size_mm": 50, "markers": [{"id": 40, "position_mm": [0, 0, 0]}]}))
+    write_plan(sample_plan(), tmp_path / "plan.json")
+    out, overlay = tmp_path / "poses.json", tmp_path / "overlay.png"
+    r = CliRunner().invoke(app, ["localize", "--image", str(ARUCO / "singlemarkersoriginal.jpg"),
+                                 "--camera", str(ARUCO / "tutorial_camera_params.yml"), "--tray", str(tray),
+                                 "--plan", str(tmp_path / "plan.json"), "--out", str(out), "--overlay", str(overlay)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    img = doc["localization"]["images"][0]
+    assert img["markers_used"] == [40] and img["markers_ignored"] == [23, 62, 98, 124, 203]
+    intr = read_intrinsics(ARUCO / "tutorial_camera_params.yml")
+    m40 = next(m for m in MarkerDetector(load_dictionary("DICT_6X6_250")).detect(_img("singlemarkersoriginal.jpg")) if m.id == 40)
+    h = 0.025
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+    _, rvec, tvec = cv2.solvePnP(obj, m40.corners, intr.K, intr.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    assert np.allclose(np.array(doc["T_camera_tray"]["matrix"]), T_from_rvec_tvec(rvec, tvec), atol=1e-6)
+    # one 5 cm marker extrapolated over a 37 cm tray: usable, but flagged for a look
+    assert doc["localization"]["verdict"] == "check" and doc["frame_id"] == "camera"
+    assert cv2.imread(str(overlay)).shape == (480, 640, 3)

@@ -219,3 +219,32 @@ def test_golden_poses(tmp_path: Path, request: pytest.FixtureRequest) -> None:
     _assert_close(yaml.safe_load(gy.read_text()), got_yaml)
     # and the golden poses are right, not only stable: the tray corners within 1 mm of the truth
     assert tray_corner_errors_mm(calib, np.array(got_json["T_camera_tray"]["matrix"]), T).max() < 1.0
+
+
+def test_round_trip_with_lens_distortion(tmp_path: Path) -> None:
+    """A wide-angle camera with strong radial distortion: poses projected back (with the distortion) land within
+    1 px of the rendered centroids; dropping the distortion coefficients makes localize refuse or miss."""
+    import cv2
+
+    from traypack.frames.intrinsics import CameraIntrinsics
+    from traypack.frames.transforms import rvec_tvec_from_T
+
+    base = synth_camera()
+    cam = CameraIntrinsics(base.K, np.array([-0.28, 0.09, 0.0008, -0.0005, -0.012]), base.width, base.height, "wide")
+    calib, plan = target(4), sample_plan()
+    T = random_view(np.random.default_rng(21), calib, cam, 0.6, max_tilt_deg=30)
+    sc = render_scene(calib, cam, T, plan=plan, supersample=3, blur_sigma_px=0.7, noise_sigma=2.0, seed=5)
+    files = write_inputs(tmp_path, calib, cam, plan, [sc.image])
+    out = tmp_path / "poses.json"
+    r = _localize(files, out)
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    zero = rvec_tvec_from_T(make_T())
+    for o in doc["objects"]:
+        pos = _xyz(o["object_pose"]["pose"]["position"])
+        uv, _ = cv2.projectPoints(pos[None, :], zero[0], zero[1], cam.K, cam.dist)
+        assert np.linalg.norm(uv.ravel() - sc.centroids_px[o["name"]]) < 1.0
+    assert tray_corner_errors_mm(calib, np.array(doc["T_camera_tray"]["matrix"]), T).max() < 1.0
+    files.camera.write_text(CameraIntrinsics(cam.K, np.zeros(5), cam.width, cam.height).to_opencv_yaml())
+    r = _localize(files, tmp_path / "nodist.json")
+    assert r.exit_code == 2 and "reprojection error" in r.output

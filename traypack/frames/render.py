@@ -1,6 +1,6 @@
 """Synthetic top-view scenes of a tray with its ArUco markers and planned objects, with exact ground truth.
 
-For tests and benchmarks only. The camera is an ideal pinhole (no distortion). Markers are painted exactly:
+For tests and benchmarks only. The camera may carry OpenCV distortion coefficients. Markers are painted exactly:
 each super-sampled pixel centre is intersected with the marker's plane and takes the colour of the cell it
 falls in; the image is then averaged down (area), blurred and given Gaussian noise. Ground-truth pixel
 positions come from projecting the true 3-D points with the same camera (OpenCV pixel convention).
@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from traypack.footprint import Footprint
 from traypack.frames.calibration import TrayCalibration
 from traypack.frames.intrinsics import CameraIntrinsics
-from traypack.frames.transforms import apply_T, inv_T, look_at, make_T
+from traypack.frames.transforms import apply_T, inv_T, look_at, make_T, rvec_tvec_from_T
 from traypack.plan import Plan
 
 
@@ -54,7 +54,46 @@ def _supersample_K(K: np.ndarray, s: int) -> np.ndarray:
     return S @ K
 
 
-def _paint_marker(canvas: np.ndarray, Kh: np.ndarray, T_camera_marker: np.ndarray, bits: np.ndarray,
+class _Camera:
+    """Projection to / rays from the super-sampled canvas of a camera with OpenCV distortion."""
+
+    def __init__(self, intr: CameraIntrinsics, s: int) -> None:
+        self.K, self.dist, self.s = intr.K, np.asarray(intr.dist, np.float64), s
+        self.distorted = bool(np.any(np.abs(self.dist) > 0))
+        self.Kinv = np.linalg.inv(self.K)
+
+    def project_lo(self, T_camera_frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Output-image pixels (N, 2) of points (N, 3) metres in a frame (with distortion)."""
+        if not self.distorted:
+            return project(self.K, T_camera_frame, points)
+        rvec, tvec = rvec_tvec_from_T(T_camera_frame)
+        uv, _ = cv2.projectPoints(np.asarray(points, np.float64).reshape(-1, 3), rvec, tvec, self.K, self.dist)
+        return uv.reshape(-1, 2)
+
+    def project_hi(self, T_camera_frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Canvas pixels (N, 2): output pixel u maps to canvas s * u + (s - 1) / 2."""
+        return self.project_lo(T_camera_frame, points) * self.s + (self.s - 1) / 2
+
+    def rays(self, u_hi: np.ndarray, v_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised image coordinates (x/z, y/z) of canvas pixel centres (arrays of one shape)."""
+        u = (u_hi - (self.s - 1) / 2) / self.s
+        v = (v_hi - (self.s - 1) / 2) / self.s
+        if not self.distorted:
+            return (self.Kinv[0, 0] * u + self.Kinv[0, 2], self.Kinv[1, 1] * v + self.Kinv[1, 2])
+        pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)
+        n = cv2.undistortPoints(pts, self.K, self.dist, None, None, None, crit).reshape(-1, 2)
+        return n[:, 0].reshape(u.shape), n[:, 1].reshape(u.shape)
+
+
+def _outline(points: np.ndarray, per_edge: int = 24) -> np.ndarray:
+    """A closed polygon (N, 3) with ``per_edge`` points per edge (edges bend under lens distortion)."""
+    nxt = np.roll(points, -1, axis=0)
+    t = np.linspace(0, 1, per_edge, endpoint=False)[None, :, None]
+    return (points[:, None, :] + (nxt - points)[:, None, :] * t).reshape(-1, 3)
+
+
+def _paint_marker(canvas: np.ndarray, cam: _Camera, T_camera_marker: np.ndarray, bits: np.ndarray,
                   cell_m: float) -> None:
     """Paint a marker (bits (n, n) uint8 incl. the black border, 0/255) with a one-cell white quiet zone."""
     n = bits.shape[0] + 2
@@ -65,23 +104,23 @@ def _paint_marker(canvas: np.ndarray, Kh: np.ndarray, T_camera_marker: np.ndarra
     pc = apply_T(T_camera_marker, quad)
     if np.any(pc[:, 2] <= 1e-6):
         return
-    uv = project(Kh, T_camera_marker, quad)
+    uv = cam.project_hi(T_camera_marker, _outline(quad))
     H, W = canvas.shape
-    u0, v0 = max(int(np.floor(uv[:, 0].min())), 0), max(int(np.floor(uv[:, 1].min())), 0)
-    u1, v1 = min(int(np.ceil(uv[:, 0].max())) + 1, W), min(int(np.ceil(uv[:, 1].max())) + 1, H)
+    u0, v0 = max(int(np.floor(uv[:, 0].min())) - 2, 0), max(int(np.floor(uv[:, 1].min())) - 2, 0)
+    u1, v1 = min(int(np.ceil(uv[:, 0].max())) + 3, W), min(int(np.ceil(uv[:, 1].max())) + 3, H)
     if u0 >= u1 or v0 >= v1:
         return
-    Hm = Kh @ np.column_stack([T_camera_marker[:3, 0], T_camera_marker[:3, 1], T_camera_marker[:3, 3]])
-    Hinv = np.linalg.inv(Hm)
+    Minv = np.linalg.inv(np.column_stack([T_camera_marker[:3, 0], T_camera_marker[:3, 1], T_camera_marker[:3, 3]]))
     us, vs = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
-    x = Hinv[0, 0] * us + Hinv[0, 1] * vs + Hinv[0, 2]
-    y = Hinv[1, 0] * us + Hinv[1, 1] * vs + Hinv[1, 2]
-    w = Hinv[2, 0] * us + Hinv[2, 1] * vs + Hinv[2, 2]
+    xn, yn = cam.rays(us, vs)
+    x = Minv[0, 0] * xn + Minv[0, 1] * yn + Minv[0, 2]
+    y = Minv[1, 0] * xn + Minv[1, 1] * yn + Minv[1, 2]
+    w = Minv[2, 0] * xn + Minv[2, 1] * yn + Minv[2, 2]
     x /= w
     y /= w
     col = np.floor((x + half) / cell_m).astype(np.int64)
     row = np.floor((half - y) / cell_m).astype(np.int64)
-    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n) & (w > 0)
     region = canvas[v0:v1, u0:u1]
     region[inside] = tex[row[inside], col[inside]]
 
@@ -97,7 +136,7 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
                  plan: Plan | None = None, footprints: Sequence[Footprint] | None = None, supersample: int = 4,
                  blur_sigma_px: float = 0.0, noise_sigma: float = 0.0, seed: int = 0,
                  rim_mm: float = 150.0) -> RenderedScene:
-    """Render the tray target seen by ``intrinsics`` (no distortion) from ``T_camera_tray`` (4x4, metres).
+    """Render the tray target seen by ``intrinsics`` (with its distortion) from ``T_camera_tray`` (4x4, metres).
 
     Paints a dark floor, a light flat sheet reaching ``rim_mm`` beyond the tray's inner rectangle, the tray floor,
     each placed object of ``plan`` (its footprint mask when ``footprints`` has it, else a 30 mm disc), then every
@@ -106,12 +145,10 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
     """
     if intrinsics.width is None or intrinsics.height is None:
         raise ValueError("the renderer needs intrinsics with an image size")
-    if np.any(np.abs(intrinsics.dist) > 0):
-        raise ValueError("the renderer draws ideal pinhole images; pass zero distortion")
     s = int(supersample)
     W, H = intrinsics.width, intrinsics.height
     K = intrinsics.K
-    Kh = _supersample_K(K, s)
+    cam = _Camera(intrinsics, s)
     canvas = np.full((H * s, W * s), 70.0, np.float32)
     L, Wt = calib.length_mm / 1000, calib.width_mm / 1000
     r = rim_mm / 1000
@@ -119,7 +156,7 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
     def poly(points: np.ndarray, value: float) -> None:
         pc = apply_T(T_camera_tray, points)
         if np.all(pc[:, 2] > 1e-3):
-            _fill_polygon(canvas, project(Kh, T_camera_tray, points), value)
+            _fill_polygon(canvas, cam.project_hi(T_camera_tray, _outline(points, 4 if len(points) > 8 else 64)), value)
 
     poly(np.array([[-r, -r, 0], [L + r, -r, 0], [L + r, Wt + r, 0], [-r, Wt + r, 0]]), 215.0)
     poly(calib.tray_corners_m(), 175.0)
@@ -137,8 +174,8 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
                 du, dv = (xs + 0.5 - cu) * fp.mm_per_px, -(ys + 0.5 - cv) * fp.mm_per_px
                 tx = p.x_mm + np.cos(a) * du - np.sin(a) * dv
                 ty = p.y_mm + np.sin(a) * du + np.cos(a) * dv
-                uv = project(Kh, T_camera_tray, np.column_stack([tx, ty, np.zeros_like(tx)]) / 1000)
-                rad = max(1, int(np.ceil(fp.mm_per_px / 1000 * Kh[0, 0] / apply_T(T_camera_tray, c)[0, 2])))
+                uv = cam.project_hi(T_camera_tray, np.column_stack([tx, ty, np.zeros_like(tx)]) / 1000)
+                rad = max(1, int(np.ceil(fp.mm_per_px / 1000 * K[0, 0] * s / apply_T(T_camera_tray, c)[0, 2])))
                 img8 = np.zeros(canvas.shape, np.uint8)
                 for (u, v) in np.round(uv).astype(int):
                     if 0 <= u < canvas.shape[1] and 0 <= v < canvas.shape[0]:
@@ -148,21 +185,21 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
                 t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
                 circ = np.column_stack([c[0, 0] + 0.03 * np.cos(t), c[0, 1] + 0.03 * np.sin(t), np.zeros_like(t)])
                 poly(circ, 95.0)
-            scene.centroids_px[p.name] = project(K, T_camera_tray, c)[0]
+            scene.centroids_px[p.name] = cam.project_lo(T_camera_tray, c)[0]
     d = calib.dictionary()
     for m in calib.markers:
         cells = d.markerSize + 2
         bits = cv2.aruco.generateImageMarker(d, m.id, cells, borderBits=1)
         T_cm = T_camera_tray @ m.T_tray_marker
-        _paint_marker(canvas, Kh, T_cm, bits, m.size_mm / 1000 / cells)
-        scene.marker_corners_px[m.id] = project(K, T_camera_tray, m.corners_tray())
+        _paint_marker(canvas, cam, T_cm, bits, m.size_mm / 1000 / cells)
+        scene.marker_corners_px[m.id] = cam.project_lo(T_camera_tray, m.corners_tray())
     img = cv2.resize(canvas, (W, H), interpolation=cv2.INTER_AREA)
     if blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     if noise_sigma > 0:
         img = img + np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape).astype(np.float32)
     scene.image = np.clip(np.round(img), 0, 255).astype(np.uint8)
-    scene.tray_corners_px = project(K, T_camera_tray, calib.tray_corners_m())
+    scene.tray_corners_px = cam.project_lo(T_camera_tray, calib.tray_corners_m())
     return scene
 
 
@@ -214,7 +251,8 @@ def random_view(rng: np.random.Generator, calib: TrayCalibration, intrinsics: Ca
 def render_texture(texture: np.ndarray, px_per_m: float, intrinsics: CameraIntrinsics, T_camera_plane: np.ndarray,
                    supersample: int = 3, background: float = 60.0, blur_sigma_px: float = 0.0,
                    noise_sigma: float = 0.0, seed: int = 0) -> np.ndarray:
-    """Render a flat picture (``texture`` (h, w) uint8) lying in a plane seen by an ideal pinhole camera.
+    """Render a flat picture (``texture`` (h, w) uint8) lying in a plane seen by an ideal pinhole camera
+    (``intrinsics.dist`` is ignored).
 
     Texture pixel centre (u + 0.5, v + 0.5) / ``px_per_m`` lies at plane point (x, -y) in metres (columns along
     +x, rows along -y, z towards the camera as in the tray frame); ``T_camera_plane`` (4, 4) places the plane.
