@@ -248,3 +248,43 @@ def test_round_trip_with_lens_distortion(tmp_path: Path) -> None:
     files.camera.write_text(CameraIntrinsics(cam.K, np.zeros(5), cam.width, cam.height).to_opencv_yaml())
     r = _localize(files, tmp_path / "nodist.json")
     assert r.exit_code == 2 and "reprojection error" in r.output
+
+
+def test_overlay_draws_real_footprint_outlines_where_the_objects_are(tmp_path: Path) -> None:
+    """With --db (the real YCB masks of ../shared), the overlay outlines each footprint; the outlines, projected with
+    the true pose, run along the edges of the objects the renderer painted from the same masks."""
+    ycb = Path(__file__).parents[1].parent / "shared" / "ycb" / "masks"
+    if not (ycb / "index.csv").is_file():
+        pytest.skip(f"../shared/ycb/masks is absent ({ycb})")
+    import cv2
+
+    from traypack.db import MaskDB, import_folder
+    from traypack.frames.overlay import footprint_outline_tray_mm
+
+    db_path = tmp_path / "ycb.sqlite"
+    with MaskDB.create(db_path) as db:
+        import_folder(db, ycb)
+        plan = sample_plan()
+        fps = db.footprints([p.name for p in plan.placed])
+    calib, cam = target(4), synth_camera()
+    T = camera_view((0.185, 0.145, 0.0), 0.6, 20.0, 15.0, 5.0)
+    sc = render_scene(calib, cam, T, plan=plan, footprints=fps, supersample=3, blur_sigma_px=0.6, noise_sigma=1.0, seed=2)
+    files = write_inputs(tmp_path / "in", calib, cam, plan, [sc.image])
+    with_db, without = tmp_path / "with.png", tmp_path / "without.png"
+    assert _localize(files, tmp_path / "a.json", "--overlay", str(with_db), "--db", str(db_path)).exit_code == 0
+    assert _localize(files, tmp_path / "b.json", "--overlay", str(without)).exit_code == 0
+
+    def magenta(p: Path) -> int:
+        im = cv2.imread(str(p))
+        return int(np.count_nonzero((im[:, :, 0] > 200) & (im[:, :, 1] < 60) & (im[:, :, 2] > 200)))
+
+    assert magenta(with_db) > 2 * magenta(without)
+    gray = sc.image.astype(int)
+    on_edge = []
+    for fp, p in zip(fps, plan.placed, strict=True):
+        for c in footprint_outline_tray_mm(fp, p):
+            uv = project(cam.K, T, np.column_stack([c / 1000, np.zeros(len(c))]))
+            for u, v in np.round(uv).astype(int):
+                win = gray[v - 2 : v + 3, u - 2 : u + 3]
+                on_edge.append(win.min() < 120 and win.max() > 150)  # object (95) and tray floor (175) both near
+    assert np.mean(on_edge) > 0.9, np.mean(on_edge)

@@ -84,6 +84,7 @@ def draw_overlay(image: np.ndarray, intr: CameraIntrinsics, calib: TrayCalibrati
                 cv2.putText(img, f"{p.step}:{p.name}", (c[0] + 6, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                             (255, 0, 255), 1, cv2.LINE_AA)
     if caption:
-        cv2.putText(img, caption, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+        (tw, th), base = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+        cv2.rectangle(img, (4, 24 - th - 6), (16 + tw, 24 + base + 2), (0, 0, 0), -1)
         cv2.putText(img, caption, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     return img
