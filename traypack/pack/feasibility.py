@@ -75,7 +75,7 @@ class FeasibilityEngine:
         self._earlier_spec: np.ndarray | None = None
         self._core_spec: np.ndarray | None = self._walls_spec
         self._earlier: np.ndarray | None = None
-        self._core_blockers = self.walls
+        self._body_blockers = self.objects
         self.queries = 0
 
     # -- spectra ---------------------------------------------------------------------------------------------
@@ -114,18 +114,17 @@ class FeasibilityEngine:
         - ``earlier``: the subset executed before the object about to be placed (its fingers must avoid
           them); None means all of ``objects`` (the usual case: placing in execution order).
         - ``later_fingers``: finger zones of objects already placed but executed *after* the one about to be
-          placed (it must leave their fingers free); None means none.
+          placed: it must leave their fingers free, by its gap too (they block its ``body`` like objects do);
+          None means none.
         """
         self.objects = self._padded(objects)
-        self._obj_spec = self._spectrum(self.objects)
+        blk = self.objects
+        if later_fingers is not None and later_fingers.any():
+            blk = self.objects | self._padded(later_fingers)
+        self._body_blockers = blk
+        self._obj_spec = self._spectrum(blk)
         self._earlier_spec = None if earlier is None else self._spectrum(self._padded(earlier))
         self._core_spec = self._walls_spec
-        if later_fingers is not None and later_fingers.any():
-            blk = self.walls | self._padded(later_fingers)
-            self._core_spec = self._spectrum(blk)
-            self._core_blockers = blk
-        else:
-            self._core_blockers = self.walls
         self._earlier = None if earlier is None else self._padded(earlier)
 
     def add(self, k: Kernel, r0: int, c0: int) -> None:
@@ -183,11 +182,11 @@ class FeasibilityEngine:
         if r0 < 0 or c0 < 0 or r0 + kh > gh or c0 + kw > gw:
             return False
         win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
-        if (self._core_blockers[win] & k.core).any():
+        if (self.walls[win] & k.core).any():
             return False
         if self._earlier is None:
-            return not (self.objects[win] & k.hit).any()
-        if (self.objects[win] & k.body).any():
+            return not (self._body_blockers[win] & k.hit).any()
+        if (self._body_blockers[win] & k.body).any():
             return False
         return k.fingers is None or not (self._earlier[win] & k.fingers).any()
 
