@@ -54,7 +54,7 @@ def detect_charuco(image: np.ndarray, spec: CharucoBoardSpec) -> tuple[np.ndarra
     ch_corners, ch_ids, _, _ = det.detectBoard(gray)
     if ch_ids is None or len(ch_ids) == 0:
         return np.zeros((0, 2), np.float32), np.zeros((0, 3), np.float32)
-    obj, img = board.matchImagePoints(ch_corners, ch_ids)
+    obj, img = board.matchImagePoints(ch_corners, ch_ids)  # type: ignore[call-overload]
     return img.reshape(-1, 2).astype(np.float32), obj.reshape(-1, 3).astype(np.float32)
 
 

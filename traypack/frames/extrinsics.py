@@ -62,6 +62,8 @@ def parse_extrinsics(doc: Any, src: str = "extrinsics") -> Extrinsics:
     frame = str(doc.get("frame_id") or (doc.get("header") or {}).get("frame_id") or doc.get("parent_frame") or DEFAULT_BASE_FRAME)
     child = str(doc.get("child_frame_id") or doc.get("child_frame") or "camera")
     body = doc.get("transform", doc.get("pose", doc))
+    if not isinstance(body, dict):
+        raise BadInput(f"{src}: transform is not a mapping", FIX)
     if "matrix" in body or "T" in body:
         T = check_rigid(np.asarray(body.get("matrix", body.get("T")), float), f"{src}: matrix")
         return Extrinsics(T, frame, child, src)

@@ -79,9 +79,9 @@ def draw_overlay(image: np.ndarray, intr: CameraIntrinsics, calib: TrayCalibrati
                     _polyline(img, T_camera_tray, intr, c, (255, 0, 255), 2)
             uv = project_points(T_camera_tray, np.array([[p.x_mm / 1000, p.y_mm / 1000, 0.0]]), intr)[0]
             if np.all(np.isfinite(uv)):
-                c = (round(uv[0]), round(uv[1]))
-                cv2.drawMarker(img, c, (255, 0, 255), cv2.MARKER_CROSS, 14, 2)
-                cv2.putText(img, f"{p.step}:{p.name}", (c[0] + 6, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                at = (round(float(uv[0])), round(float(uv[1])))
+                cv2.drawMarker(img, at, (255, 0, 255), cv2.MARKER_CROSS, 14, 2)
+                cv2.putText(img, f"{p.step}:{p.name}", (at[0] + 6, at[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                             (255, 0, 255), 1, cv2.LINE_AA)
     if caption:
         (tw, th), base = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)

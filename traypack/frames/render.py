@@ -197,7 +197,7 @@ def render_scene(calib: TrayCalibration, intrinsics: CameraIntrinsics, T_camera_
     if blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     if noise_sigma > 0:
-        img = img + np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape).astype(np.float32)
+        img = img + np.asarray(np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape), np.float32)
     scene.image = np.clip(np.round(img), 0, 255).astype(np.uint8)
     scene.tray_corners_px = cam.project_lo(T_camera_tray, calib.tray_corners_m())
     return scene
@@ -270,5 +270,5 @@ def render_texture(texture: np.ndarray, px_per_m: float, intrinsics: CameraIntri
     if blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     if noise_sigma > 0:
-        img = img + np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape).astype(np.float32)
+        img = img + np.asarray(np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape), np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)

@@ -93,7 +93,8 @@ def rotation_angle_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
     return float(np.degrees(Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).magnitude()))
 
 
-def look_at(eye: Sequence[float], target: Sequence[float], up: Sequence[float] = (0, 1, 0)) -> np.ndarray:
+def look_at(eye: Sequence[float] | np.ndarray, target: Sequence[float] | np.ndarray,
+            up: Sequence[float] | np.ndarray = (0, 1, 0)) -> np.ndarray:
     """``T_world_camera`` of an OpenCV camera (x right, y down, z forward) at ``eye`` looking at ``target``.
 
     ``up`` is the world direction that appears towards the top of the image (need not be orthogonal).
