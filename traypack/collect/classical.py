@@ -118,6 +118,10 @@ class ClassicalSegmenter:
             self._bg = self._lab(bg)
             bl, ba, bb = cv2.split(self._bg)
             self._bg_channels = (bl + 16.0, ba, bb)
+            h, w = bg.shape[:2]
+            small = cv2.resize(bg, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+            sl, sa, sb = cv2.split(cv2.LUT(cv2.cvtColor(small, cv2.COLOR_RGB2LAB), _LAB8_LUT))
+            self._bg_small = (sl + 16.0, sa, sb)
             self._bg_shape = bg.shape[:2]
 
     # -- interface ------------------------------------------------------------------------------------------
@@ -139,8 +143,26 @@ class ClassicalSegmenter:
                 f"image is {w}x{h} px but the background shot is {self._bg_shape[1]}x{self._bg_shape[0]} px",
                 "take the background with the same camera and resolution",
             )
-        score, low, thr = self.score_map(img)
         c = self.config
+        if self._bg is not None:
+            # thresholds and the region of interest from a 1/4-size copy (4x4 averaging removes about as
+            # much sensor noise as the full-size blur, so the noise statistics carry over); full-size work
+            # only inside the ROI
+            small = cv2.resize(img, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+            lab_s = cv2.LUT(cv2.cvtColor(small, cv2.COLOR_RGB2LAB), _LAB8_LUT)
+            score_s = self._score(lab_s, self._bg_small)
+            low, thr = self._threshold(score_s, background=True)
+            rx0, ry0, rx1, ry1 = self._roi(score_s, thr, (h, w), box)
+            pad = 4  # blur context around the ROI
+            px0, py0, px1, py1 = max(0, rx0 - pad), max(0, ry0 - pad), min(w, rx1 + pad), min(h, ry1 + pad)
+            lab_r = self._lab(np.ascontiguousarray(img[py0:py1, px0:px1]))[ry0 - py0 : ry1 - py0, rx0 - px0 : rx1 - px0]
+            score = self._score(lab_r, _crop(self._bg_channels, rx0, ry0, rx1, ry1))
+        else:
+            # no background: the textured floor's statistics need the full-size score of the whole image
+            lab = self._lab(img)
+            score = self._score(lab, self._reference(lab))
+            low, thr = self._threshold(score[::2, ::2], background=False)
+            rx0, ry0, rx1, ry1 = 0, 0, w, h
         fg = score > low
         if c.edge_frac > 0:
             # the edge sits where the score has fallen to edge_frac of the nearby object's score, not where
@@ -152,6 +174,10 @@ class ClassicalSegmenter:
         if c.close_px > 0:
             fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_CLOSE, _disk(c.close_px)) > 0
         n, labels, stats, cents = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+        stats = stats.copy()
+        stats[:, 0] += rx0
+        stats[:, 1] += ry0
+        cents = cents + (rx0, ry0)
         min_area = max(16, int(c.min_area_frac * h * w))
         comps = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area]
         if low < thr and comps:  # hysteresis: keep regions that reach the high threshold somewhere
@@ -159,7 +185,7 @@ class ClassicalSegmenter:
             comps = [i for i in comps if strong[i] > 0]
         if not comps:
             return []
-        chosen = self._choose(comps, labels, stats, cents, (h, w), box)
+        chosen = self._choose(comps, labels, stats, cents, (h, w), box, (rx0, ry0))
         if chosen is None:
             return []
         area0 = stats[chosen, cv2.CC_STAT_AREA]
@@ -172,13 +198,16 @@ class ClassicalSegmenter:
             # work in the component's bounding box plus a margin: hole filling and scoring are local
             x, y, bw, bh = (int(v) for v in stats[i, :4])
             mg = 6
-            x0, y0, x1, y1 = max(0, x - mg), max(0, y - mg), min(w, x + bw + mg), min(h, y + bh + mg)
-            sub = self._fill_holes(labels[y0:y1, x0:x1] == i, score[y0:y1, x0:x1], thr)
+            x0, y0, x1, y1 = max(rx0, x - mg), max(ry0, y - mg), min(rx1, x + bw + mg), min(ry1, y + bh + mg)
+            win = (slice(y0 - ry0, y1 - ry0), slice(x0 - rx0, x1 - rx0))
+            sub = self._fill_holes(labels[win] == i, score[win], thr)
             mask = np.zeros((h, w), bool)
             mask[y0:y1, x0:x1] = sub
             if c.grabcut and rank == 0:
                 mask = self._grabcut(img, mask)
-            out.append(self._result(mask, score, thr, prompt, rank, len(others)))
+            full_score = np.zeros((h, w), np.float32)
+            full_score[ry0:ry1, rx0:rx1] = score
+            out.append(self._result(mask, full_score, thr, prompt, rank, len(others)))
         return out
 
     # -- steps ----------------------------------------------------------------------------------------------
@@ -191,30 +220,40 @@ class ClassicalSegmenter:
             rgb = cv2.GaussianBlur(rgb, (0, 0), self.config.blur_px)
         return cv2.LUT(cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB), _LAB8_LUT)
 
+    def _reference(self, lab: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float, np.ndarray | float]:
+        """The floor colour to compare with: (L + 16, a, b) of the background shot, or of the border median."""
+        if self._bg is not None:
+            return self._bg_channels
+        border = np.concatenate([lab[:4].reshape(-1, 3), lab[-4:].reshape(-1, 3),
+                                 lab[:, :4].reshape(-1, 3), lab[:, -4:].reshape(-1, 3)])
+        med = np.median(border, axis=0)
+        return float(med[0]) + 16.0, float(med[1]), float(med[2])
+
     def score_map(self, image: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(score float32 (H, W), low, high): every pixel's difference score (CIE Lab units) and the thresholds.
 
-        The floor colour expected at a pixel is the background (or the border median) colour darkened by
-        the pixel's own lightness ratio, allowed down to a darkening of ``shadow_depth`` (the range of a
-        soft shadow). A shadow scales the floor's RGB by some k; with sRGB's gamma and Lab's cube root that
-        scales (L + 16), a and b alike by about m = k**0.733, so the expected colour is
-        ((L_bg + 16)·m - 16, m·a_bg, m·b_bg) with m = clip((L + 16) / (L_bg + 16), m_min, 1). The score is
-        the chroma difference to it, plus the remaining lightness difference weighted by ``light_weight``,
-        plus the darkening inside the shadow range weighted by ``shadow_weight``.
+        See :meth:`_score`; ``segment`` computes the same score only inside the region of interest.
+        """
+        lab = self._lab(_check_rgb(image, "image"))
+        ref = self._reference(lab)
+        score = self._score(lab, ref)
+        low, high = self._threshold(score, background=self._bg is not None)
+        return score, low, high
+
+    def _score(self, lab: np.ndarray, ref: tuple[Any, Any, Any]) -> np.ndarray:
+        """Difference score float32 (h, w) of ``lab`` against the floor reference ``ref`` = (L + 16, a, b).
+
+        The floor colour expected at a pixel is the reference colour darkened by the pixel's own lightness
+        ratio, allowed down to a darkening of ``shadow_depth`` (the range of a soft shadow). A shadow scales
+        the floor's RGB by some k; with sRGB's gamma and Lab's cube root that scales (L + 16), a and b alike
+        by about m = k**0.733, so the expected colour is ((L_ref + 16)·m - 16, m·a_ref, m·b_ref) with
+        m = clip((L + 16) / (L_ref + 16), m_min, 1). The score is the chroma difference to it, plus the
+        remaining lightness difference weighted by ``light_weight``, plus the darkening inside the shadow
+        range weighted by ``shadow_weight``.
         """
         c = self.config
-        lab = self._lab(image)
-        if self._bg is not None:
-            ref = self._bg
-        else:
-            border = np.concatenate([lab[:4].reshape(-1, 3), lab[-4:].reshape(-1, 3),
-                                     lab[:, :4].reshape(-1, 3), lab[:, -4:].reshape(-1, 3)])
-            ref = np.median(border, axis=0).astype(np.float32)[None, None, :]
-        L, a, b = cv2.split(lab)
-        if self._bg is not None:
-            rl16, ra, rb = self._bg_channels
-        else:
-            rl16, ra, rb = float(ref[0, 0, 0]) + 16.0, float(ref[0, 0, 1]), float(ref[0, 0, 2])
+        L, a, b = cv2.split(lab if lab.flags.c_contiguous else np.ascontiguousarray(lab))
+        rl16, ra, rb = ref
         m_min = float((1.0 - c.shadow_depth) ** 0.733)
         m = np.clip((L + 16.0) / rl16, m_min, 1.0)
         da = a - m * ra
@@ -222,9 +261,35 @@ class ClassicalSegmenter:
         dl = L - (rl16 * m - 16.0)
         shade = (1.0 - m) * (100.0 * c.shadow_weight)
         score = cv2.magnitude(da, db)
-        score = np.sqrt(score * score + (c.light_weight * c.light_weight) * (dl * dl) + shade * shade)
-        low, high = self._threshold(score, background=self._bg is not None)
-        return score, low, high
+        return np.sqrt(score * score + (c.light_weight * c.light_weight) * (dl * dl) + shade * shade).astype(np.float32)
+
+    def _roi(self, score_s: np.ndarray, thr: float, shape: tuple[int, int],
+             box: tuple[float, float, float, float] | None) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the part of the (H, W) image worth scoring at full resolution.
+
+        From the 1/4-size score ``score_s``: the bounding box of everything above the threshold in blobs
+        of at least a quarter of the minimum object area, plus a margin; the whole image when that is most
+        of it.
+        """
+        h, w = shape
+        f = 4
+        sub = cv2.morphologyEx((score_s > thr).astype(np.uint8), cv2.MORPH_OPEN, _disk(1))
+        n, _, stats, _ = cv2.connectedComponentsWithStats(sub, connectivity=8)
+        min_area = max(2, int(self.config.min_area_frac * h * w / (f * f) / 4))
+        keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area]
+        if not keep:
+            return 0, 0, w, h
+        mg = 4 * f
+        x0 = max(0, int(min(stats[i, 0] for i in keep)) * f - mg)
+        y0 = max(0, int(min(stats[i, 1] for i in keep)) * f - mg)
+        x1 = min(w, int(max(stats[i, 0] + stats[i, 2] for i in keep)) * f + mg)
+        y1 = min(h, int(max(stats[i, 1] + stats[i, 3] for i in keep)) * f + mg)
+        if box is not None:  # the box's object must be inside
+            x0, y0 = min(x0, max(0, int(box[0]))), min(y0, max(0, int(box[1])))
+            x1, y1 = max(x1, min(w, int(np.ceil(box[2])))), max(y1, min(h, int(np.ceil(box[3]))))
+        if (x1 - x0) * (y1 - y0) > 0.7 * w * h:
+            return 0, 0, w, h
+        return x0, y0, x1, y1
 
     def _threshold(self, score: np.ndarray, background: bool) -> tuple[float, float]:
         """(low, high) foreground thresholds on ``score``: object regions are connected regions above ``low``
@@ -252,7 +317,9 @@ class ClassicalSegmenter:
         return (low if c.hysteresis else high), high
 
     def _choose(self, comps: list[int], labels: np.ndarray, stats: np.ndarray, cents: np.ndarray,
-                shape: tuple[int, int], box: tuple[float, float, float, float] | None) -> int | None:
+                shape: tuple[int, int], box: tuple[float, float, float, float] | None,
+                offset: tuple[int, int] = (0, 0)) -> int | None:
+        """The component to return first; ``labels`` cover the region of interest starting at ``offset``."""
         h, w = shape
         if box is not None:
             x0, y0, x1, y1 = (int(round(v)) for v in box)
@@ -260,7 +327,8 @@ class ClassicalSegmenter:
             x1, y1 = min(w, x1), min(h, y1)
             if x1 <= x0 or y1 <= y0:
                 raise BadInput(f"box {box} lies outside the {w}x{h} image", "give the box as x0 y0 x1 y1 pixels inside the image")
-            sub = labels[y0:y1, x0:x1]
+            ox, oy = offset
+            sub = labels[max(0, y0 - oy) : max(0, y1 - oy), max(0, x0 - ox) : max(0, x1 - ox)]
             counts = np.bincount(sub.ravel(), minlength=labels.max() + 1)
             best = max(comps, key=lambda i: counts[i])
             return best if counts[best] > 0 else None
@@ -332,6 +400,15 @@ class ClassicalSegmenter:
             extra={"threshold": round(thr, 3), "rank": rank, "other_large_components": n_others,
                    "area_px": int(np.count_nonzero(sub))},
         )
+
+
+def _sub(ref: tuple[Any, Any, Any], f: int) -> tuple[Any, Any, Any]:
+    """Every f-th pixel of a reference (arrays) or the reference itself (constants)."""
+    return tuple(r[::f, ::f] if isinstance(r, np.ndarray) else r for r in ref)  # type: ignore[return-value]
+
+
+def _crop(ref: tuple[Any, Any, Any], x0: int, y0: int, x1: int, y1: int) -> tuple[Any, Any, Any]:
+    return tuple(r[y0:y1, x0:x1] if isinstance(r, np.ndarray) else r for r in ref)  # type: ignore[return-value]
 
 
 def _check_rgb(image: np.ndarray, what: str) -> np.ndarray:
