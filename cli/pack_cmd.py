@@ -11,7 +11,8 @@ from cli.common import DbOption, handles_bad_input
 from traypack.db import MaskDB
 from traypack.errors import BadInput
 from traypack.objects_file import read_objects_file
-from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size, plan_objects
+from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size
+from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S, optimise
 from traypack.pack.planner import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
@@ -54,9 +55,22 @@ def pack(
     gap_mm: Annotated[float, typer.Option("--gap-mm", help="Clearance between objects, mm.")] = DEFAULT_GAP_MM,
     rotations: Annotated[int, typer.Option("--rotations", help="Number of evenly spaced yaws to try (24 = every 15 deg).")] = 24,
     hand: Annotated[str, typer.Option("--hand", help="Finger clearance: hsr, none, or WIDTH,THICKNESS,OPENING in mm.")] = "hsr",
+    time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
+    engine: Annotated[str, typer.Option("--engine", help="native (ours: raster masks, execution order, finger clearance) or sparrow (needs traypack[sparrow]).")] = "native",
     db: DbOption = None,
 ) -> None:
     """Plan objects onto a tray (lowest first) and write plan.json. Exit 0: all placed; 1: some unplaced; 2: bad input."""
+    if engine not in ("native", "sparrow"):
+        raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
+    if not (time_budget >= 0 and time_budget < 1e6):
+        raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
+    if engine == "sparrow":
+        from traypack.pack.sparrow import _spyrrow
+
+        _spyrrow()
+        if strategy != "compact":
+            raise BadInput("--engine sparrow replaces the strategy", "drop --strategy or use --engine native")
     requested = list(names or [])
     if objects_file is not None:
         requested += read_objects_file(objects_file)
@@ -74,7 +88,12 @@ def pack(
             raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
     with MaskDB.open(db) as d:
         fps = d.footprints(requested)
-    plan = plan_objects(fps, t, settings)
+    if engine == "sparrow":
+        from traypack.pack.sparrow import plan_sparrow
+
+        plan = plan_sparrow(fps, t, settings, time_budget_s=time_budget if time_budget > 0 else 5.0, seed=seed)
+    else:
+        plan = optimise(fps, t, settings, time_budget_s=time_budget, seed=seed)
     text = dumps_plan(plan)
     image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
     write_atomic(out, text)

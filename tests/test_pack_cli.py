@@ -118,12 +118,14 @@ def test_bad_input(tmp_path: Path) -> None:
 
 def test_library_api_matches_cli(catalog_db: Path, tmp_path: Path) -> None:
     """Robot code: load footprints, plan, write/read plans with plain calls; same plan as the CLI."""
-    from traypack.pack import PackSettings, Tray, plan_objects
+    from traypack.pack import PackSettings, Tray
+    from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S, optimise
     from traypack.plan import write_plan
 
     with MaskDB.open(catalog_db) as db:
         fps = db.footprints(DEMO)
-    plan = plan_objects(fps, Tray(), PackSettings())
+    # the CLI's default: the constructive plan improved by the anytime optimiser (deterministic per seed)
+    plan = optimise(fps, Tray(), PackSettings(), DEFAULT_TIME_BUDGET_S, seed=0)
     write_plan(plan, tmp_path / "lib.json")
     run("pack", "--db", catalog_db, *DEMO, "--out", tmp_path / "cli.json")
     a, b = read_plan(tmp_path / "lib.json"), read_plan(tmp_path / "cli.json")

@@ -1,0 +1,98 @@
+"""The anytime optimiser: always valid (independent raster check), deterministic per seed, never worse than
+the constructive plan it starts from."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.conftest import disc_mask, rect_mask
+from tests.test_planner import SEVEN, footprint_sets, no_timing
+from traypack.db import MaskDB
+from traypack.footprint import Footprint
+from traypack.pack import Hand, PackSettings, Tray, plan_objects
+from traypack.pack.optimise import optimise
+from traypack.pack.validate import check_plan
+from traypack.plan import Plan
+
+HAND = Hand("t", 20.0, 8.0, 80.0)
+
+
+def key(plan: Plan) -> tuple[float, float]:
+    m = plan.metrics
+    return (m["requested"] - m["placed"], m["used_length_mm"])
+
+
+def strip(plan: Plan) -> str:
+    plan.settings.pop("optimiser", None)
+    return no_timing(plan)
+
+
+@given(
+    fps=footprint_sets(),
+    length=st.integers(60, 160), width=st.integers(50, 120),
+    res=st.sampled_from([1.0, 2.0]), margin=st.sampled_from([0.0, 3.0]),
+    gap=st.sampled_from([0.0, 2.0]), rotations=st.sampled_from([1, 4, 12]),
+    hand=st.sampled_from([None, HAND]), preoccupied=st.booleans(), seed=st.integers(0, 3),
+)
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_optimised_plans_are_valid_and_never_worse(fps, length, width, res, margin, gap, rotations, hand,
+                                                   preoccupied, seed):
+    tray = Tray(float(length), float(width), res, margin)
+    if preoccupied:
+        occ = np.zeros(tray.shape, bool)
+        occ[: tray.shape[0] // 3, : tray.shape[1] // 4] = True
+        occ[-3:, -tray.shape[1] // 3 :] = True
+        tray = Tray(float(length), float(width), res, margin, occupied=occ)
+    s = PackSettings(gap_mm=gap, rotations=rotations, hand=hand)
+    start = plan_objects(fps, tray, s)
+    plan = optimise(fps, tray, s, time_budget_s=0.05, seed=seed, wall_cap_s=math.inf)
+    v = check_plan(plan, fps, tray, hand=hand, gap_mm=gap)
+    assert v.ok, v.problems
+    assert key(plan) <= key(start)
+    if key(plan) == key(start):
+        a = plan.metrics["largest_free_rect_mm"]
+        b = start.metrics["largest_free_rect_mm"]
+        assert a[0] * a[1] >= b[0] * b[1] - 1e-9
+    steps = [p.step for p in plan.placed]
+    assert steps == list(range(len(steps)))
+    heights = [p.height_mm for p in plan.placed]
+    assert heights == sorted(heights)  # still executed lowest first
+
+
+def test_deterministic_per_seed_and_zero_budget_is_constructive() -> None:
+    fps = [Footprint(f"b{i}", rect_mask(30 + 7 * i, 22 + 3 * i), 1.0, 10.0 + i) for i in range(5)]
+    fps.append(Footprint("disc", disc_mask(36), 1.0, 5.0))
+    tray = Tray(200.0, 90.0)
+    s = PackSettings(hand=HAND, rotations=8)
+    a = optimise(fps, tray, s, time_budget_s=0.3, seed=3, wall_cap_s=math.inf)
+    b = optimise(fps, tray, s, time_budget_s=0.3, seed=3, wall_cap_s=math.inf)
+    assert a.settings["optimiser"]["moves"] > 0
+    assert a.settings["optimiser"] == b.settings["optimiser"]
+    assert strip(a) == strip(b)
+    zero = optimise(fps, tray, s, time_budget_s=0.0, seed=3)
+    assert no_timing(zero) == no_timing(plan_objects(fps, tray, s))
+
+
+def test_improves_the_seven_ycb_objects(ycb_db) -> None:
+    """On the foundation issue's 7 objects (--hand none) a short search already shortens the plan."""
+    with MaskDB.open(ycb_db) as db:
+        fps = db.footprints(SEVEN)
+    s = PackSettings(hand=None)
+    start = plan_objects(fps, Tray(), s)
+    plan = optimise(fps, Tray(), s, time_budget_s=1.5, seed=0, wall_cap_s=math.inf)
+    assert check_plan(plan, fps, Tray(), gap_mm=2.0).ok
+    assert plan.metrics["placed"] == 7
+    assert plan.metrics["used_length_mm"] <= start.metrics["used_length_mm"]
+
+
+def test_bad_budget_is_bad_input() -> None:
+    import pytest
+
+    from traypack.errors import BadInput
+
+    with pytest.raises(BadInput, match="time-budget"):
+        optimise([Footprint("b", rect_mask(10, 10), 1.0, 1.0)], Tray(), PackSettings(), time_budget_s=-1)

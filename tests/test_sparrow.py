@@ -1,0 +1,67 @@
+"""``--engine sparrow``: polygons contain their masks; sparrow's plans pass our own raster validity check."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.conftest import disc_mask, rect_mask
+from tests.test_planner import SEVEN
+from traypack.db import MaskDB
+from traypack.footprint import Footprint
+from traypack.pack import HSR, PackSettings, Tray
+from traypack.pack.validate import check_plan
+
+spyrrow = pytest.importorskip("spyrrow", reason="spyrrow is not installed: pip install 'traypack[sparrow]'")
+
+from traypack.pack.sparrow import plan_sparrow, polygonise  # noqa: E402
+
+
+def _l_shape() -> np.ndarray:
+    m = rect_mask(50, 40)
+    m[2:22, 2:27] = False
+    return m
+
+
+@pytest.mark.parametrize("mask", [rect_mask(40, 25), disc_mask(31), _l_shape()], ids=["rect", "disc", "L"])
+@pytest.mark.parametrize("s", [0.5, 1.0])
+def test_polygon_contains_every_mask_pixel(mask: np.ndarray, s: float) -> None:
+    fp = Footprint("o", mask, s, 10.0)
+    poly = polygonise(fp).astype(np.float32).reshape(-1, 1, 2)
+    ys, xs = np.nonzero(fp.mask)
+    cu, cv = fp.centroid_px
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for x, y in zip((xs + dx - cu) * s, -(ys + dy - cv) * s):
+                assert cv2.pointPolygonTest(poly, (float(x), float(y)), True) > 0
+
+
+def test_sparrow_plans_pass_the_raster_check() -> None:
+    fps = [Footprint("box", rect_mask(60, 40), 1.0, 30.0), Footprint("disc", disc_mask(45), 1.0, 10.0),
+           Footprint("L", _l_shape(), 1.0, 20.0), Footprint("small", rect_mask(25, 20), 1.0, 40.0)]
+    tray = Tray(200.0, 100.0, margin_mm=2.0)
+    plan = plan_sparrow(fps, tray, PackSettings(hand=HSR, gap_mm=2.0), time_budget_s=1, seed=1)
+    assert plan.strategy == "sparrow"
+    assert plan.metrics["placed"] == 4
+    assert check_plan(plan, fps, tray, hand=None, gap_mm=2.0).ok
+    for p in plan.placed:  # finger clearance reported per step, not enforced
+        assert isinstance(p.extra["finger_clearance_ok"], bool)
+    assert [p.height_mm for p in plan.placed] == sorted(p.height_mm for p in plan.placed)
+
+
+def test_sparrow_on_the_seven_ycb_objects(ycb_db) -> None:
+    with MaskDB.open(ycb_db) as db:
+        fps = db.footprints(SEVEN)
+    plan = plan_sparrow(fps, Tray(), PackSettings(hand=None), time_budget_s=1, seed=0)
+    assert plan.metrics["placed"] == 7
+    assert check_plan(plan, fps, Tray(), gap_mm=2.0).ok
+
+
+def test_sparrow_refuses_a_preoccupied_tray() -> None:
+    from traypack.errors import BadInput
+
+    occ = np.zeros((290, 370), bool)
+    occ[:10, :10] = True
+    with pytest.raises(BadInput, match="pre-occupied"):
+        plan_sparrow([Footprint("b", rect_mask(10, 10), 1.0, 1.0)], Tray(occupied=occ), PackSettings())

@@ -1,0 +1,557 @@
+"""The anytime optimiser: start from the constructive plan, search for a denser one, return the best valid plan.
+
+Library entry point::
+
+    from traypack.pack.optimise import optimise
+    plan = optimise(footprints, Tray(), PackSettings(), time_budget_s=1.0, seed=0)
+
+Objective (smaller is better, compared lexicographically; see docs/density.md):
+1. the number of requested objects left unplaced,
+2. the used length along x from the origin side (mm, the rightmost footprint cell),
+3. minus the area of the largest free axis-aligned rectangle (mm²).
+
+Search (ruin and recreate over a fixed tray state, in the spirit of sparrow's strip-length reduction):
+- the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
+  so the result is never worse than it;
+- a *compress* move sets the strip limit one cell below the current used length, removes every object that
+  reaches past it (plus up to two random others) and re-inserts them in a random order with a fast version of
+  the Compact strategy (smallest used length, then contact with walls and neighbours), under the limit;
+- an *explore* move removes 1-3 random objects and re-inserts them under the current length; it is kept when
+  the sum of squared right edges (a proxy that pushes everything toward x = 0) does not grow by more than a
+  decaying threshold;
+- a *refine* move re-inserts one object with its yaw perturbed by a few degrees (finer than the planner's
+  ``--rotations`` steps) and at half-cell sub-pixel offsets, rasterised on demand.
+Objects can be (re)inserted in any build order: each insertion keeps the finger clearance of the execution
+order (its fingers avoid objects executed earlier, and it stays off the fingers of objects executed later),
+exactly like :func:`traypack.pack.planner.construct`. Every improvement is re-verified on the full tray with
+the exact feasibility test and with the independent raster check :func:`traypack.pack.validate.check_plan`.
+
+Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
+(``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
+spectrum costs the number of cells of its DFT grid), so the plan is a function of (footprints, tray, settings,
+budget, seed) alone, on any machine. A wall-clock safety cap (``wall_cap_s``, default 3 x budget + 2 s) stops a
+run on a much slower machine early; the plan then records ``"stopped_by": "clock"`` and is only as
+deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from traypack.errors import BadInput
+from traypack.footprint import Footprint
+from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.freespace import largest_free_rect
+from traypack.pack.hand import Hand
+from traypack.pack.planner import (
+    EnginePool, ObjectKernels, PackSettings, build_kernels, compute_metrics, construct, construction_orders, execution_order,
+    layout_key, pad_for, plan_objects,
+)
+from traypack.pack.raster import Kernel, _rot, sample_footprint, subsamples, yaws
+from traypack.pack.strategies import Compact
+from traypack.pack.tray import Tray
+from traypack.pack.validate import check_plan
+from traypack.plan import Placement, Plan
+
+#: DFT-grid cells processed per second of budget (calibrated on the 2-core development machine so that a
+#: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
+WORK_PER_SECOND = 3.5e7
+
+#: The CLI's default search budget (s).
+DEFAULT_TIME_BUDGET_S = 1.0
+
+Layout = list[tuple[Kernel, int, int] | None]
+
+
+@dataclass
+class SearchStats:
+    """What the search did (recorded in the plan's ``settings.optimiser``)."""
+
+    moves: int = 0
+    improvements: int = 0
+    work: float = 0.0
+    stopped_by: str = "work"
+    start_used_length_mm: float = 0.0
+    rejected_by_check: int = 0
+
+
+def _spec(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Real DFT (OpenCV CCS packing) of a bool/float grid zero-padded to ``shape``."""
+    buf = np.zeros(shape, dtype=np.float32)
+    buf[: grid.shape[0], : grid.shape[1]] = grid
+    return cv2.dft(buf, nonzeroRows=int(grid.shape[0]))
+
+
+def rasterise_offset(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm: np.ndarray | None,
+                     dx: float, dy: float) -> Kernel:
+    """Like :func:`traypack.pack.raster.rasterise`, with the centroid shifted by (dx, dy) cells (0 <= d < 1).
+
+    A kernel at top-left (r0, c0) then puts the centroid at grid point (c0 + cx, r0 + cy) with fractional
+    parts that the integer grid of the plain kernels cannot reach: sub-pixel positions. Same conservative
+    sampling (a cell belongs to the footprint when its centre or a point within 0.01 cell maps into the mask).
+    """
+    from traypack.pack.raster import _extent_mm
+
+    pts = _extent_mm(fp, yaw_deg)
+    rot = _rot(yaw_deg)
+    fingers_t = None
+    if fingers_mm is not None:
+        fingers_t = fingers_mm @ rot.T
+        pts = np.concatenate([pts, fingers_t.reshape(-1, 2)])
+    gap_px = int(np.ceil(gap_mm / res - 1e-9)) if gap_mm > 0 else 0
+    pad = gap_px + 2
+    xmin, ymin = pts.min(axis=0)
+    xmax, ymax = pts.max(axis=0)
+    cx = -xmin / res + pad + dx
+    cy = ymax / res + pad + dy
+    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad + 1
+    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad + 1
+    f = subsamples(fp, res)
+    sub = (np.arange(kw * f) + 0.5) / f
+    col_mm = ((sub - cx) * res)[None, :]
+    row_mm = (-((np.arange(kh * f) + 0.5) / f - cy) * res)[:, None]
+    core = sample_footprint(fp, yaw_deg, res / f, col_mm, row_mm)
+    if f > 1:
+        core = core.reshape(kh, f, kw, f).any(axis=(1, 3))
+    if not core.any():
+        core[min(kh - 1, int(cy)), min(kw - 1, int(cx))] = True
+    if gap_px > 0:
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
+        body = cv2.dilate(core.astype(np.uint8), disk).astype(bool)
+    else:
+        body = core.copy()
+    hit = body.copy()
+    fingers = None
+    if fingers_t is not None:
+        fz = np.zeros((kh, kw), dtype=np.uint8)
+        for poly in fingers_t:
+            pc = np.stack([poly[:, 0] / res + cx, -poly[:, 1] / res + cy], 1)
+            cv2.fillPoly(fz, [np.round((pc - 0.5) * 8).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=3)
+        fingers = fz.astype(bool)
+        hit |= fingers
+    ys, xs = np.nonzero(core)
+    bbox = (int(xs.min()), int(xs.max()) + 1, int(ys.min()), int(ys.max()) + 1)
+    return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox,
+                  fingers=fingers)
+
+
+class _Search:
+    """State of one optimisation run: kernels, the search engine (tray cropped to the start's used length),
+    spectra caches and the work counter."""
+
+    def __init__(self, fps: Sequence[Footprint], tray: Tray, settings: PackSettings, objs: list[ObjectKernels],
+                 rank: dict[int, int], full: FeasibilityEngine, start: Layout, rng: np.random.Generator) -> None:
+        self.fps, self.tray, self.settings, self.objs, self.rank, self.full = fps, tray, settings, objs, rank, full
+        self.rng = rng
+        self.pad = full.pad
+        p = self.pad
+        rows, cols = tray.shape
+        right = _right(start, p)
+        m_px = int(math.ceil(tray.margin_mm / tray.mm_per_px - 1e-9))
+        complete = all(v is not None for o, v in zip(objs, start) if o.reason is None and o.kernels)
+        crop_cols = min(cols, right - p + m_px) if complete else cols
+        self.crop_cols = crop_cols
+        if crop_cols < cols:
+            ctray = Tray(crop_cols * tray.mm_per_px, tray.width_mm, tray.mm_per_px, tray.margin_mm,
+                         floor=None if tray.floor is None else tray.floor[:, :crop_cols],
+                         occupied=None if tray.occupied is None else tray.occupied[:, :crop_cols])
+        else:
+            ctray = tray
+        self.engine = FeasibilityEngine(ctray, p)
+        self.base = self.engine._padded(ctray.occupied_grid())
+        self.work = 0.0
+        self.cell_cost = float(self.engine.dft_shape[0] * self.engine.dft_shape[1])
+        self._ring_spec: dict[int, np.ndarray] = {}
+        self._keep: list[Kernel] = []
+        self.extra: dict[tuple[int, float, float, float], Kernel] = {}
+        self.fingers_mm: dict[int, np.ndarray | None] = {}
+        for i, o in enumerate(objs):
+            if o.reason is None and settings.hand is not None:
+                self.fingers_mm[i] = settings.hand.grasp(o.footprint)[1]
+            else:
+                self.fingers_mm[i] = None
+
+    # -- spectra ---------------------------------------------------------------------------------------------
+    def ring_spec(self, k: Kernel) -> np.ndarray:
+        s = self._ring_spec.get(id(k))
+        if s is None:
+            ring = cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core
+            s = _spec(ring, self.engine.dft_shape)
+            self._ring_spec[id(k)] = s
+            self._keep.append(k)
+        return s
+
+    def kernel_variant(self, i: int, yaw: float, dx: float, dy: float) -> Kernel:
+        """Object ``i`` at ``yaw`` with sub-cell centroid offset (dx, dy), rasterised once and cached."""
+        key = (i, round(yaw % 360.0, 4), dx, dy)
+        k = self.extra.get(key)
+        if k is None:
+            fp = self.objs[i].footprint
+            k = rasterise_offset(fp, yaw % 360.0, self.tray.mm_per_px, self.settings.gap_mm, self.fingers_mm[i], dx, dy)
+            self.extra[key] = k
+        return k
+
+    def fits_padding(self, k: Kernel) -> bool:
+        """Whether kernel ``k`` fits in the engine's padding (variants may be a little larger than the base)."""
+        kh, kw = k.shape
+        c0, c1, r0, r1 = k.bbox
+        return max(c0, kw - c1, r0, kh - r1) <= self.pad
+
+    # -- one insertion -----------------------------------------------------------------------------------------
+    def insert(self, layout: Layout, i: int, kernels: Sequence[Kernel], limit: int) -> tuple[Kernel, int, int] | None:
+        """Best position of object ``i`` among ``kernels`` with the rest of ``layout`` fixed, right edge
+        (padded column, exclusive) at most ``limit``; the fast Compact score. None when nothing fits."""
+        eng = self.engine
+        cores = self.base.copy()
+        later = False
+        earlier = self.base.copy()
+        later_f = np.zeros(eng.grid_shape, dtype=bool)
+        used_hi = self.pad
+        for j, v in enumerate(layout):
+            if v is None or j == i:
+                continue
+            k, r0, c0 = v
+            kh, kw = k.shape
+            cores[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+            used_hi = max(used_hi, c0 + k.bbox[1])
+            if self.rank[j] < self.rank[i]:
+                earlier[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+            else:
+                later = True
+                if k.fingers is not None:
+                    later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
+        if later:
+            eng.set_state(cores, earlier=earlier, later_fingers=later_f)
+            self.work += 3 * self.cell_cost
+        else:
+            eng.set_state(cores)
+            self.work += self.cell_cost
+        occ_spec: np.ndarray | None = None
+        cands = []
+        best_len = None
+        for k in kernels:
+            f = eng.feasible(k)
+            self.work += self.cell_cost
+            if f.ok.size == 0:
+                continue
+            cols_ok = f.ok.any(axis=0)
+            right = np.arange(f.ok.shape[1]) + f.c_off + k.bbox[1]
+            cols_ok &= right <= limit
+            if not cols_ok.any():
+                continue
+            m = int(max(right[cols_ok].min(), used_hi))
+            cands.append((f, m))
+            best_len = m if best_len is None else min(best_len, m)
+        if not cands:
+            return None
+        assert best_len is not None
+        best: tuple[float, Kernel, int, int] | None = None
+        tol = 4
+        for f, m in cands:
+            if m > best_len + tol:
+                continue
+            k = f.kernel
+            if occ_spec is None:
+                occ_spec = _spec(eng.objects | eng.walls, eng.dft_shape)
+                self.work += self.cell_cost
+            prod = cv2.mulSpectrums(occ_spec, self.ring_spec(k), 0, conjB=True)
+            corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+            self.work += self.cell_cost
+            nr, nc = f.ok.shape
+            contact = corr[f.r_off : f.r_off + nr, f.c_off : f.c_off + nc]
+            n_ring = max(1.0, float(np.count_nonzero(
+                cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core)))
+            c0 = np.arange(nc) + f.c_off
+            r0 = np.arange(nr) + f.r_off
+            right = c0 + k.bbox[1]
+            new_len = np.maximum(right, used_hi)
+            col_term = (new_len - best_len) * 0.05 + 1e-4 * (c0 + k.bbox[0])
+            col_term = np.where((right <= limit) & (new_len <= best_len + tol), col_term, np.inf)
+            score = col_term[None, :] - contact / n_ring - 1e-7 * (r0 + k.bbox[3])[:, None]
+            score = np.where(f.ok, score, np.inf)
+            j = int(np.argmin(score))
+            rr, cc = divmod(j, nc)
+            s = float(score[rr, cc])
+            if not np.isfinite(s):
+                continue
+            if best is None or s < best[0]:
+                best = (s, k, int(r0[rr]), int(c0[cc]))
+        if best is None:
+            return None
+        return best[1], best[2], best[3]
+
+
+def _right(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> int:
+    """Padded column one past the rightmost core cell of the layout (``pad`` when empty)."""
+    return max((c0 + k.bbox[1] for v in layout if v is not None for k, _, c0 in [v]), default=pad)
+
+
+def _proxy(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> float:
+    """Secondary search score: sum of squared right edges (cells from the origin side)."""
+    return float(sum((c0 + k.bbox[1] - pad) ** 2 for v in layout if v is not None for k, _, c0 in [v]))
+
+
+def _free_area(engine: FeasibilityEngine, layout: Layout) -> float:
+    """Largest free rectangle (cells) of the full tray with ``layout``'s cores drawn."""
+    g = np.zeros(engine.grid_shape, dtype=bool)
+    for v in layout:
+        if v is not None:
+            k, r0, c0 = v
+            kh, kw = k.shape
+            g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+    p = engine.pad
+    rows, cols = engine.tray.shape
+    free = engine.tray.usable() & ~g[p : p + rows, p : p + cols] & ~engine.tray.occupied_grid()
+    _, _, nr, nc = largest_free_rect(free)
+    return float(nr * nc)
+
+
+def _exact_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -> bool:
+    """Re-check ``layout`` on the full tray in execution order with the exact AND test (incl. fingers)."""
+    tray = engine.tray
+    objects = engine._padded(tray.occupied_grid())
+    if engine.pad < max((max(k.bbox[0], k.shape[1] - k.bbox[1], k.bbox[2], k.shape[0] - k.bbox[3])
+                         for v in layout if v is not None for k, _, _ in [v]), default=0):
+        return False
+    for i in order:
+        v = layout[i]
+        if v is None:
+            continue
+        k, r0, c0 = v
+        engine.set_state(objects)
+        if not engine.fits_at(k, r0, c0):
+            return False
+        kh, kw = k.shape
+        objects = objects.copy()
+        objects[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+    return True
+
+
+def layout_to_plan(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, objs: Sequence[ObjectKernels],
+                   order: Sequence[int], engine: FeasibilityEngine, layout: Layout,
+                   timing_ms: dict[str, Any], extra_settings: dict[str, Any] | None = None) -> Plan:
+    """A :class:`Plan` from a layout (per object index: kernel and padded top-left, or None), executed in
+    ``order``; the same placements, reasons and metrics as :func:`plan_objects` builds."""
+    from traypack.pack.planner import _placed_grid, _unplaced
+
+    placements: list[Placement | None] = [None] * len(footprints)
+    drawn = []
+    step = 0
+    for i in order:
+        o = objs[i]
+        fp = o.footprint
+        if o.reason:
+            placements[i] = _unplaced(fp, o.reason)
+            continue
+        if layout[i] is None:
+            why = "no free position on the tray" + (f" at any of {len(o.kernels)} yaws" if len(o.kernels) > 1 else " at yaw 0")
+            if settings.hand is not None:
+                why += " (with the hand's finger clearance)"
+            placements[i] = _unplaced(fp, why)
+            continue
+        k, r0, c0 = layout[i]  # type: ignore[misc]
+        drawn.append((k, r0, c0))
+        x, y = engine.pose_mm(k, r0, c0)
+        placements[i] = Placement(
+            name=fp.name, step=step, placed=True, reason=None, x_mm=round(x, 4), y_mm=round(y, 4),
+            yaw_deg=round(k.yaw_deg % 360.0, 6), height_mm=fp.height_mm, mask_sha256=fp.mask_sha256(),
+            extra={"grasp_deg": None if o.grasp_deg is None else round((o.grasp_deg + k.yaw_deg) % 180.0, 3)},
+        )
+        step += 1
+    placed_grid = _placed_grid(engine, drawn)
+    metrics = compute_metrics(tray, placed_grid, [fp for fp, p in zip(footprints, placements) if p and p.placed],
+                              len(footprints))
+    s = settings.to_json()
+    if extra_settings:
+        s.update(extra_settings)
+    return Plan(tray=tray.to_json(), strategy=settings.strategy, order=settings.order,
+                placements=[p for p in placements if p is not None], metrics=metrics, timing_ms=timing_ms, settings=s)
+
+
+def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings: PackSettings | None = None,
+             time_budget_s: float = 1.0, seed: int = 0, wall_cap_s: float | None = None) -> Plan:
+    """Plan ``footprints`` with the constructive planner, then search for ``time_budget_s`` seconds' worth of
+    work (see the module docstring) with random seed ``seed``; return the best valid plan (never worse than
+    the constructive one by the objective). ``time_budget_s <= 0`` returns the constructive plan itself.
+
+    ``wall_cap_s``: wall-clock safety cap of the search in seconds (default ``3 * budget + 2``); pass
+    ``math.inf`` for a run that is deterministic whatever the machine's load.
+    """
+    tray = tray or Tray()
+    settings = settings or PackSettings()
+    if not (np.isfinite(time_budget_s) and time_budget_s >= 0):
+        raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget_s}", "pass e.g. --time-budget 1")
+    if time_budget_s == 0 or settings.strategy != "compact":
+        return plan_objects(footprints, tray, settings)
+    if not footprints:
+        raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
+    t0 = time.perf_counter()
+    order = execution_order(footprints, settings.order)
+    yaw_list = yaws(settings.rotations)
+    cache: dict[int, ObjectKernels] = {}
+    objs: list[ObjectKernels] = []
+    for fp in footprints:
+        if id(fp) not in cache:
+            cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
+        objs.append(cache[id(fp)])
+    # every object gets its own list (repeated footprints share kernels, which is fine)
+    pad0 = pad_for([k for o in objs for k in o.kernels])
+    rank = {i: r for r, i in enumerate(order)}
+    # the start: exactly plan_objects' layout (same kernels, same engine padding, same build orders)
+    engine0 = FeasibilityEngine(tray, pad0)
+    best_key: tuple[float, ...] | None = None
+    start0: Layout = []
+    for build in construction_orders(footprints, order, settings):
+        lay = construct(objs, build, rank, EnginePool(engine0), Compact())
+        key = layout_key(engine0, lay)
+        if best_key is None or key < best_key:
+            best_key, start0 = key, lay
+    extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
+    pad = pad0 + extra_pad
+    full = FeasibilityEngine(tray, pad)
+    start: Layout = [None if v is None else (v[0], v[1] + extra_pad, v[2] + extra_pad) for v in start0]
+    t_start = time.perf_counter()
+    stats = SearchStats(start_used_length_mm=float(_right(start, pad) - pad) * tray.mm_per_px)
+    rng = np.random.default_rng(seed)
+    placeable = [i for i, o in enumerate(objs) if o.reason is None and o.kernels]
+    best = list(start)
+    if placeable and len(placeable) > 0:
+        search = _Search(footprints, tray, settings, objs, rank, full, start, rng)
+        budget = time_budget_s * WORK_PER_SECOND
+        cap = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
+        cur = list(start)
+        cur_missing = sum(1 for i in placeable if cur[i] is None)
+        cur_len = _right(cur, pad)
+        cur_proxy = _proxy(cur, pad)
+        best_missing = cur_missing
+        best_proxy = cur_proxy
+        temp0 = 0.02
+        while search.work < budget:
+            if time.perf_counter() - t_start > cap:
+                stats.stopped_by = "clock"
+                break
+            stats.moves += 1
+            frac = search.work / budget
+            thresh = temp0 * (1.0 - frac)
+            u = rng.random()
+            missing_now = [i for i in placeable if cur[i] is None]
+            cand = list(cur)
+            if missing_now:
+                kind = "repair"
+                limit = pad + search.crop_cols
+                placed_now = [i for i in placeable if cur[i] is not None]
+                n_ruin = int(rng.integers(0, min(3, len(placed_now)) + 1)) if placed_now else 0
+                ruin = list(rng.choice(placed_now, size=n_ruin, replace=False)) if n_ruin else []
+                ruin = [int(x) for x in ruin] + missing_now
+            elif u < 0.45:
+                kind = "compress"
+                limit = cur_len - 1
+                ruin = [i for i in placeable if cur[i] is not None and cur[i][2] + cur[i][0].bbox[1] > limit]  # type: ignore[index]
+                others = [i for i in placeable if i not in ruin]
+                if others:
+                    extra_n = int(rng.integers(0, min(3, len(others)) + 1))
+                    if extra_n:
+                        w = np.array([float(cur[i][2] + cur[i][0].bbox[1]) for i in others])  # type: ignore[index]
+                        w = w / w.sum()
+                        ruin += [int(x) for x in rng.choice(others, size=extra_n, replace=False, p=w)]
+            elif u < 0.85 or len(placeable) == 1:
+                kind = "explore"
+                limit = cur_len
+                n_ruin = int(rng.integers(1, min(3, len(placeable)) + 1))
+                ruin = [int(x) for x in rng.choice(placeable, size=n_ruin, replace=False)]
+            else:
+                kind = "refine"
+                limit = cur_len
+                ruin = [int(rng.choice(placeable))]
+            if rng.random() < 0.5:
+                ruin.sort(key=lambda j: (-objs[j].footprint.area_mm2, j))  # largest first
+            else:
+                rng.shuffle(ruin)
+            for i in ruin:
+                cand[i] = None
+            ok = True
+            for i in ruin:
+                ks = _kernel_choice(search, objs, i, cur[i], kind, rng)
+                v = search.insert(cand, i, ks, limit)
+                if v is None:
+                    ok = False
+                    if kind != "repair":
+                        break
+                cand[i] = v
+            if not ok and kind != "repair":
+                continue
+            c_missing = sum(1 for i in placeable if cand[i] is None)
+            c_len = _right(cand, pad)
+            c_proxy = _proxy(cand, pad)
+            accept = (c_missing, c_len) < (cur_missing, cur_len) or (
+                (c_missing, c_len) == (cur_missing, cur_len) and c_proxy <= cur_proxy * (1.0 + thresh))
+            if not accept:
+                continue
+            cur, cur_missing, cur_len, cur_proxy = cand, c_missing, c_len, c_proxy
+            b_len = _right(best, pad)
+            better = (c_missing, c_len) < (best_missing, b_len) or (
+                (c_missing, c_len) == (best_missing, b_len) and c_proxy < best_proxy)
+            if not better:
+                continue
+            if not _exact_ok(full, cand, order):
+                stats.rejected_by_check += 1
+                continue
+            best, best_missing, best_proxy = list(cand), c_missing, c_proxy
+            stats.improvements += 1
+        stats.work = search.work
+        if best is not start and layout_key(full, best) == layout_key(full, start) and \
+                _free_area(full, best) < _free_area(full, start):
+            best = start  # same count and length, smaller free rectangle: the start stays
+            stats.improvements = 0
+    t_end = time.perf_counter()
+    timing = {"construct": round((t_start - t0) * 1e3, 2), "search": round((t_end - t_start) * 1e3, 2),
+              "total": round((t_end - t0) * 1e3, 2)}
+
+    def info(st: SearchStats) -> dict[str, Any]:
+        return {"optimiser": {"time_budget_s": time_budget_s, "seed": seed, "moves": st.moves,
+                              "improvements": st.improvements, "stopped_by": st.stopped_by,
+                              "start_used_length_mm": st.start_used_length_mm}}
+
+    plan = layout_to_plan(footprints, tray, settings, objs, order, full, best, timing, info(stats))
+    if best is not start:
+        v = check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm)
+        if not v.ok:  # never expected: the exact test passed; fall back to the constructive start
+            stats.rejected_by_check += 1
+            stats.improvements = 0
+            plan = layout_to_plan(footprints, tray, settings, objs, order, full, start, timing, info(stats))
+    return plan
+
+
+def _kernel_choice(search: _Search, objs: Sequence[ObjectKernels], i: int, current: tuple[Kernel, int, int] | None,
+                   kind: str, rng: np.random.Generator) -> list[Kernel]:
+    """Kernels to try for object ``i`` in one move: a random subset of its yaws (always with its current
+    kernel); for a refine move, its current yaw perturbed by a few degrees at sub-cell offsets."""
+    base = objs[i].kernels
+    if kind == "refine" and current is not None:
+        k0 = current[0]
+        out = [k0]
+        for _ in range(4):
+            dyaw = float(rng.choice([-7.5, -5.0, -2.5, 2.5, 5.0, 7.5, 0.0]))
+            dx, dy = float(rng.choice([0.0, 0.5])), float(rng.choice([0.0, 0.5]))
+            if dyaw == 0.0 and dx == 0.0 and dy == 0.0:
+                continue
+            k = search.kernel_variant(i, k0.yaw_deg + dyaw, dx, dy)
+            if search.fits_padding(k):
+                out.append(k)
+        return out
+    n = 8
+    if len(base) <= n:
+        out = list(base)
+    else:
+        idx = rng.choice(len(base), size=n, replace=False)
+        out = [base[int(j)] for j in sorted(idx)]
+    if current is not None and all(k is not current[0] for k in out):
+        out.append(current[0])
+    return out
