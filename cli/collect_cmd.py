@@ -33,6 +33,7 @@ def collect(
     name: Annotated[str | None, typer.Option("--name", help="Object name (one image or camera). Default: file name.", show_default=False)] = None,
     prompt: Annotated[str | None, typer.Option("--prompt", help="Text prompt. Default: from the name.", show_default=False)] = None,
     height_mm: Annotated[float | None, typer.Option("--height-mm", help="Object standing height, mm (default for manifest rows without one).", show_default=False)] = None,
+    outline_height_mm: Annotated[float | None, typer.Option("--outline-height-mm", help="Height of the object's widest part, mm, where its outline is measured (default: its top).", show_default=False)] = None,
     box: Annotated[str | None, typer.Option("--box", help="'x0 y0 x1 y1' pixel box around the object (one image).", show_default=False)] = None,
     ycb_id: Annotated[str | None, typer.Option("--ycb-id", help="YCB id (one image).", show_default=False)] = None,
     segmenter: Annotated[str, typer.Option("--segmenter", help=f"One of {', '.join(SEGMENTERS)}.")] = "classical",
@@ -67,8 +68,9 @@ def collect(
         raise BadInput("give exactly one of --image, --dir, --device" + (f" (got {', '.join(sources)})" if sources else ""),
                        "e.g. traypack collect --dir photos/ --camera cam.yml --camera-height-mm 500")
     single = bool(device) or (image is not None and len(image) == 1)
-    if not single and any(v is not None for v in (name, prompt, box, ycb_id)):
-        raise BadInput("--name, --prompt, --box and --ycb-id apply to one image or the camera", "use a manifest for several images")
+    if not single and any(v is not None for v in (name, prompt, box, ycb_id, outline_height_mm)):
+        raise BadInput("--name, --prompt, --box, --ycb-id and --outline-height-mm apply to one image or the camera",
+                       "use a manifest for several images")
     if manifest is not None and dir_ is None:
         raise BadInput("--manifest goes with --dir", "pass --dir DIR")
 
@@ -88,8 +90,12 @@ def collect(
         else:
             assert image is not None
             keys = [(str(p), name or p.stem) for p in image]
+        if outline_height_mm is not None and not (0 <= outline_height_mm <= height_mm):
+            raise BadInput(f"--outline-height-mm must be between 0 and --height-mm {height_mm}, got {outline_height_mm}",
+                           "give the height of the object's widest part in mm")
         jobs = [Job(image=k, name=n, prompt=prompt or prompt_from_name(n), height_mm=height_mm,
-                    box=parse_box(box or "", "--box"), ycb_id=ycb_id) for k, n in keys]
+                    box=parse_box(box or "", "--box"), ycb_id=ycb_id, outline_height_mm=outline_height_mm)
+                for k, n in keys]
         check_unique(jobs)
 
     cam = read_camera_file(camera) if camera is not None else None

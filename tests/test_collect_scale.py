@@ -150,3 +150,18 @@ def test_aruco_marker_on_the_floor_gives_the_scale(brick) -> None:
     assert out.area_mm2 == pytest.approx(float(brick.sum()), rel=0.04)
     missing = _run(v.image, h, cfg)
     assert not missing.ok and "marker" in (missing.reason or "")
+
+
+def test_outline_height_sets_where_the_silhouette_is_measured(brick, tmp_path) -> None:
+    """An object whose widest part sits low (here a 50 mm prism under a thin 150 mm mast) is measured there."""
+    v = make_topview(brick, 50.0, np.random.default_rng(9), offset_mm=(0.0, 0.0))
+    write_camera_file(tmp_path / "cam.yml")
+    cfg = CollectConfig(camera=read_camera_file(tmp_path / "cam.yml"), camera_height_mm=500.0, dry_run=True)
+    ok, buf = cv2.imencode(".png", v.image)
+    src = SourceImage(rgb=v.image, data=buf.tobytes(), ext=".png", path=None, metadata={})
+    seg = ClassicalSegmenter(v.background)
+    at_top = collect([Job("m", "b", "brick", 150.0)], seg, cfg, None, preloaded={"m": src})[0]
+    at_outline = collect([Job("m", "b", "brick", 150.0, outline_height_mm=50.0)], seg, cfg, None, preloaded={"m": src})[0]
+    truth = float(brick.sum())
+    assert at_outline.area_mm2 == pytest.approx(truth, rel=0.03)
+    assert at_top.area_mm2 == pytest.approx(truth * ((500 - 150) / (500 - 50)) ** 2, rel=0.04)

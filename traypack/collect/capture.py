@@ -146,6 +146,8 @@ class Job:
         height_mm: the object's standing height (mm, > 0).
         box: optional XYXY pixel box around the object (picks it among several), or None.
         ycb_id: YCB id, when known.
+        outline_height_mm: height (mm) of the object's widest part, where its outline seen from above is
+            measured; None: the top (``height_mm``), right for objects with vertical sides or widest on top.
     """
 
     image: str
@@ -154,6 +156,12 @@ class Job:
     height_mm: float
     box: tuple[float, float, float, float] | None = None
     ycb_id: str | None = None
+    outline_height_mm: float | None = None
+
+    @property
+    def scale_height_mm(self) -> float:
+        """The height (mm) the silhouette's scale is taken at."""
+        return self.height_mm if self.outline_height_mm is None else self.outline_height_mm
 
 
 def parse_box(text: str, where: str) -> tuple[float, float, float, float] | None:
@@ -184,9 +192,21 @@ def _height(value: str | float | None, default: float | None, where: str, name: 
     return h
 
 
+def _outline(value: str | float, height_mm: float, where: str, name: str) -> float:
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not (np.isfinite(v) and 0 <= v <= height_mm):
+        raise BadInput(f"{where}: outline height of '{name}' must be between 0 and its height {height_mm} mm, got {value!r}",
+                       "give the height of the object's widest part in mm")
+    return v
+
+
 def read_manifest(path: str | os.PathLike[str], default_height_mm: float | None = None) -> list[Job]:
     """Jobs from a manifest CSV with columns ``file`` (relative to the CSV's folder), ``name``, ``prompt``,
-    ``height_mm``, and optional ``box`` ("x0 y0 x1 y1" pixels) and ``ycb_id``.
+    ``height_mm``, and optional ``box`` ("x0 y0 x1 y1" pixels), ``ycb_id`` and ``outline_height_mm`` (height
+    of the widest part, where the silhouette is measured; default the top).
 
     Several rows may name the same file (several objects in one photo; give each a box). Missing name:
     the file name's stem; missing prompt: from the name. Raises BadInput for a missing CSV, no ``file``
@@ -212,9 +232,11 @@ def read_manifest(path: str | os.PathLike[str], default_height_mm: float | None 
             raise BadInput(f"{where}: image {img} does not exist", "fix the file column or add the image")
         name = (r.get("name") or "").strip() or img.stem
         prompt = (r.get("prompt") or "").strip() or prompt_from_name(name)
-        jobs.append(Job(image=str(img), name=name, prompt=prompt,
-                        height_mm=_height(r.get("height_mm"), default_height_mm, where, name),
-                        box=parse_box(r.get("box") or "", where), ycb_id=(r.get("ycb_id") or "").strip() or None))
+        height = _height(r.get("height_mm"), default_height_mm, where, name)
+        outline = (r.get("outline_height_mm") or "").strip()
+        jobs.append(Job(image=str(img), name=name, prompt=prompt, height_mm=height,
+                        box=parse_box(r.get("box") or "", where), ycb_id=(r.get("ycb_id") or "").strip() or None,
+                        outline_height_mm=_outline(outline, height, where, name) if outline else None))
     check_unique(jobs)
     return jobs
 

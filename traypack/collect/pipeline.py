@@ -160,12 +160,12 @@ def _scale(job: Job, img: SourceImage, cfg: CollectConfig) -> tuple[Scale, np.nd
         return scale_from_mm_per_px(cfg.mm_per_px), None
     assert cfg.camera_height_mm is not None
     if cfg.camera is not None:
-        return scale_from_camera(cfg.camera, cfg.camera_height_mm, job.height_mm, job.name), None
+        return scale_from_camera(cfg.camera, cfg.camera_height_mm, job.scale_height_mm, job.name), None
     assert cfg.aruco_mm is not None
     marker = detect_floor_marker(img.rgb, cfg.aruco_dict)
     if marker is None:
         raise _Failed(f"no {cfg.aruco_dict} ArUco marker found")
-    return scale_from_marker(marker, cfg.aruco_mm, cfg.camera_height_mm, job.height_mm, job.name), marker.corners
+    return scale_from_marker(marker, cfg.aruco_mm, cfg.camera_height_mm, job.scale_height_mm, job.name), marker.corners
 
 
 class _Failed(Exception):
@@ -270,7 +270,7 @@ def _plan_image(key: str, group: list[Job], img: SourceImage, segmenter: Segment
             db_area = db.row(name).area_mm2 if db is not None and name in db else None
             reasons = refusals(results, k, area, db_area, each_detection=cfg.each_detection)
             notes: list[str] = []
-            smear = _wall_note(seg, scale, cfg, job.height_mm)
+            smear = _wall_note(seg, scale, cfg, job.scale_height_mm)
             if smear is not None and smear > 0.02 * area:
                 notes.append(f"off-axis: the base pokes {smear:.0f} mm² out of the top face; centre the object under the camera")
             out = Outcome(name, key, True, None, area, int(fmask.shape[1]), int(fmask.shape[0]),
@@ -291,6 +291,7 @@ def _plan_image(key: str, group: list[Job], img: SourceImage, segmenter: Segment
                         "box": [float(v) for v in seg.box], "input_box": list(job.box) if job.box else None,
                         "detection": k, "extra": seg.extra, "forced": reasons,
                         "scale": scale.to_json(), "resolution_mm": cfg.resolution_mm,
+                        "outline_height_mm": job.scale_height_mm,
                         **({"wall_excess_mm2": round(smear, 1)} if smear is not None else {}),
                     },
                 }

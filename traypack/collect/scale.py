@@ -51,12 +51,14 @@ class Scale:
                 **self.details}
 
 
-def check_heights(camera_height_mm: float, object_height_mm: float, name: str) -> None:
-    """Refuse a non-positive camera height or an object that reaches the camera (both mm)."""
+def check_heights(camera_height_mm: float, object_height_mm: float, name: str, allow_zero: bool = False) -> None:
+    """Refuse a non-positive camera height or an object that reaches the camera (both mm).
+
+    ``allow_zero``: the height may be 0 (an outline measured at the floor)."""
     if not (np.isfinite(camera_height_mm) and camera_height_mm > 0):
         raise BadInput(f"camera height must be a positive number of mm, got {camera_height_mm}",
                        "pass --camera-height-mm with the camera centre's height above the floor (e.g. 500)")
-    if not (np.isfinite(object_height_mm) and object_height_mm > 0):
+    if not (np.isfinite(object_height_mm) and (object_height_mm > 0 or (allow_zero and object_height_mm == 0))):
         raise BadInput(f"height of '{name}' must be a positive number of mm, got {object_height_mm}",
                        "give the object's standing height (--height-mm or the manifest's height_mm)")
     if object_height_mm >= camera_height_mm:
@@ -76,7 +78,7 @@ def scale_from_mm_per_px(mm_per_px: float) -> Scale:
 def scale_from_camera(camera: CameraIntrinsics, camera_height_mm: float, object_height_mm: float,
                       name: str = "object") -> Scale:
     """Pinhole scale at the object's top: (H - h) / fx and (H - h) / fy (mm per pixel)."""
-    check_heights(camera_height_mm, object_height_mm, name)
+    check_heights(camera_height_mm, object_height_mm, name, allow_zero=True)
     d = camera_height_mm - object_height_mm
     return Scale(d / camera.fx, d / camera.fy, "camera",
                  {"camera_height_mm": camera_height_mm, "object_height_mm": object_height_mm,
@@ -118,7 +120,7 @@ def scale_from_marker(marker: MarkerDetection, marker_mm: float, camera_height_m
     """Scale at the object's top from a floor marker of side ``marker_mm``: (S / side_px) · (H - h) / H."""
     if not (np.isfinite(marker_mm) and marker_mm > 0):
         raise BadInput(f"--aruco-mm must be a positive number, got {marker_mm}", "pass the marker's printed side in mm")
-    check_heights(camera_height_mm, object_height_mm, name)
+    check_heights(camera_height_mm, object_height_mm, name, allow_zero=True)
     floor = marker_mm / marker.side_px
     top = floor * (camera_height_mm - object_height_mm) / camera_height_mm
     return Scale(top, top, "aruco", {"camera_height_mm": camera_height_mm, "object_height_mm": object_height_mm,
