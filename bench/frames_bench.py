@@ -73,17 +73,42 @@ def timing(n_markers: int, reps: int, seed: int, refinement: str = "apriltag") -
     return {"markers": n_markers, "refinement": refinement, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95))}
 
 
+def cli_timing(seed: int) -> float:
+    """Wall time (ms, median of 3) of the whole `traypack localize` command on a four-marker scene."""
+    import subprocess
+    import tempfile
+
+    from traypack.frames.scenes import write_inputs
+
+    calib, cam, plan = target(4), synth_camera(), sample_plan()
+    img = render_scene(calib, cam, random_view(np.random.default_rng(seed), calib, cam, 0.7), plan=plan,
+                       blur_sigma_px=0.7, noise_sigma=2.0).image
+    exe = Path(sys.executable).parent / "traypack"
+    with tempfile.TemporaryDirectory() as tmp:
+        f = write_inputs(Path(tmp), calib, cam, plan, [img])
+        cmd = [str(exe), "localize", "--image", str(f.images[0]), "--camera", str(f.camera), "--tray", str(f.tray),
+               "--plan", str(f.plan), "--out", str(Path(tmp) / "poses.json")]
+        ms = []
+        for _ in range(3):
+            t = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            ms.append((time.perf_counter() - t) * 1000)
+    return float(np.median(ms))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--views", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--distances", default="0.5,1.0", help="comma-separated camera distances, m")
+    ap.add_argument("--cli", action="store_true", help="also time `traypack localize` as a subprocess")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     rows = []
     print("markers distance  views refused | corner error mm: median   p95    max | predicted 1-sigma mm")
     for n in (1, 4):
-        for d in (0.5, 1.0):
+        for d in [float(x) for x in a.distances.split(",")]:
             r = accuracy(n, d, a.views, a.seed + 10 * n + int(d * 10))
             rows.append(r)
             c = r["corner_error_mm"]
@@ -94,6 +119,9 @@ def main() -> None:
     for t in times:
         print(f"localize, {t['markers']} marker(s), {t['refinement']:8s}: {t['median_ms']:.1f} ms median, "
               f"{t['p95_ms']:.1f} ms p95 (1280x960, one image, plan of 4 objects)")
+    if a.cli:
+        cli_ms = cli_timing(a.seed)
+        print(f"traypack localize as a process (python start, imports, files): {cli_ms:.0f} ms median of 3")
     if a.json:
         a.json.write_text(json.dumps({"accuracy": rows, "timing": times}, indent=2) + "\n")
 
