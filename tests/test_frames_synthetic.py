@@ -288,3 +288,22 @@ def test_overlay_draws_real_footprint_outlines_where_the_objects_are(tmp_path: P
                 win = gray[v - 2 : v + 3, u - 2 : u + 3]
                 on_edge.append(win.min() < 120 and win.max() > 150)  # object (95) and tray floor (175) both near
     assert np.mean(on_edge) > 0.9, np.mean(on_edge)
+
+
+def test_markers_on_two_planes_act_as_one_rigid_target() -> None:
+    """One marker flat in front of the tray and one standing on the far wall (facing the robot): all eight
+    corners are solved together and the tray corners come out within a millimetre."""
+    from traypack.frames.calibration import parse_tray_calibration
+
+    calib = parse_tray_calibration({
+        "tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250", "marker_size_mm": 80,
+        "markers": [{"id": 5, "position_mm": [185, -60, 0], "yaw_deg": 0},
+                    {"id": 9, "position_mm": [185, 300, 60], "rpy_deg": [90, 0, 0]}]})
+    assert not calib.coplanar()
+    cam = synth_camera()
+    T = camera_view((0.185, 0.12, 0.02), 0.6, 40.0, 10.0, 5.0)
+    sc = render_scene(calib, cam, T, supersample=3, blur_sigma_px=0.7, noise_sigma=2.0, seed=8)
+    est = estimate_tray_pose(MarkerDetector(calib.dictionary()).detect(sc.image), calib, cam)
+    assert est.used_ids == [5, 9] and not est.ambiguous
+    assert est.reprojection_rms_px < 0.5
+    assert tray_corner_errors_mm(calib, est.T_camera_tray, T).max() < 1.0
