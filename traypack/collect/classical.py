@@ -14,8 +14,9 @@ Pipeline for one RGB image (H, W, 3) uint8:
 4. Morphology: opening (noise specks), closing (gaps at texture seams), then hole filling: holes smaller than
    ``fill_holes_below`` of the component's area are filled; larger holes are kept when they look like floor
    (the scissors' finger holes) and filled otherwise.
-5. The component under the prompt ``box`` when given, else the largest component whose centroid lies in the
-   central part of the image (else the largest). Other large components are returned as further results.
+5. The component under the prompt ``box`` when given, else the strongest (summed score above the threshold)
+   component whose centroid lies in the central part of the image (else the strongest overall). Other large,
+   similarly contrasted components are returned as further results.
 6. Optional GrabCut refinement of the boundary band, run at reduced resolution (``grabcut_max_side``).
 
 The ``prompt`` text is only used as the label: a classical segmenter cannot read.
@@ -55,8 +56,9 @@ class ClassicalSettings:
         min_area_frac: components smaller than this fraction of the image are noise.
         central_frac: a component is "central" when its centroid lies in the middle ``central_frac`` of
             the image in both directions.
-        large_component_frac: other components at least this fraction of the chosen one's area are
-            returned as further detections (they make registration refuse "several large components").
+        large_component_frac: other components at least this fraction of the chosen one's area (and at
+            least half its mean score) are returned as further detections (they make registration refuse
+            "several large components").
         grabcut: refine the boundary with GrabCut.
         grabcut_max_side: longest image side (pixels) GrabCut runs at.
         grabcut_iters: GrabCut iterations.
@@ -185,13 +187,17 @@ class ClassicalSegmenter:
             comps = [i for i in comps if strong[i] > 0]
         if not comps:
             return []
-        chosen = self._choose(comps, labels, stats, cents, (h, w), box, (rx0, ry0))
+        # a component's strength: its summed score above the threshold (an object beats a faint floor blotch)
+        strength = np.bincount(labels.ravel(), weights=np.maximum(score - low, 0).ravel(), minlength=n)
+        chosen = self._choose(comps, labels, stats, cents, (h, w), box, (rx0, ry0), strength)
         if chosen is None:
             return []
         area0 = stats[chosen, cv2.CC_STAT_AREA]
+        contrast0 = strength[chosen] / area0
         others = [] if box is not None else sorted(
-            (i for i in comps if i != chosen and stats[i, cv2.CC_STAT_AREA] >= c.large_component_frac * area0),
-            key=lambda i: -stats[i, cv2.CC_STAT_AREA],
+            (i for i in comps if i != chosen and stats[i, cv2.CC_STAT_AREA] >= c.large_component_frac * area0
+             and strength[i] / stats[i, cv2.CC_STAT_AREA] >= 0.5 * contrast0),
+            key=lambda i: -strength[i],
         )
         out = []
         for rank, i in enumerate([chosen, *others]):
@@ -318,8 +324,12 @@ class ClassicalSegmenter:
 
     def _choose(self, comps: list[int], labels: np.ndarray, stats: np.ndarray, cents: np.ndarray,
                 shape: tuple[int, int], box: tuple[float, float, float, float] | None,
-                offset: tuple[int, int] = (0, 0)) -> int | None:
-        """The component to return first; ``labels`` cover the region of interest starting at ``offset``."""
+                offset: tuple[int, int] = (0, 0), strength: np.ndarray | None = None) -> int | None:
+        """The component to return first: the one under ``box``, else the strongest central one.
+
+        ``labels`` cover the region of interest starting at ``offset``; ``strength`` (per label) ranks
+        components (default: their area).
+        """
         h, w = shape
         if box is not None:
             x0, y0, x1, y1 = (int(round(v)) for v in box)
@@ -335,7 +345,8 @@ class ClassicalSegmenter:
         m = (1.0 - self.config.central_frac) / 2.0
         central = [i for i in comps if m * w <= cents[i][0] <= (1 - m) * w and m * h <= cents[i][1] <= (1 - m) * h]
         pool = central or comps
-        return max(pool, key=lambda i: stats[i, cv2.CC_STAT_AREA])
+        rank = strength if strength is not None else stats[:, cv2.CC_STAT_AREA]
+        return max(pool, key=lambda i: rank[i])
 
     def _fill_holes(self, mask: np.ndarray, score: np.ndarray, thr: float) -> np.ndarray:
         inv = (~mask).astype(np.uint8)
