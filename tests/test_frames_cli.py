@@ -144,6 +144,13 @@ def test_marker_png_prints_at_true_size_and_detects(tmp_path: Path) -> None:
     assert [d.id for d in dets] == [23]
     side_px = np.linalg.norm(dets[0].corners[1] - dets[0].corners[0])
     assert abs(side_px / 300 * 25.4 - 50.0) < 0.3  # black square 50 mm wide on paper
+    # a white quiet zone of at least one cell (50 mm / 8) surrounds the black square; the label lies outside it
+    x0, y0 = np.floor(dets[0].corners.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(dets[0].corners.max(axis=0)).astype(int)
+    q = int(np.ceil(side_px / 8))
+    ring = img[y0 - q : y1 + q + 1, x0 - q : x1 + q + 1].copy()
+    ring[q + 2 : -q - 2, q + 2 : -q - 2] = 255
+    assert ring.min() == 255
     assert runner.invoke(app, ["marker", "--id", "999", "--out", str(tmp_path / "x.png")]).exit_code == 2
     assert not (tmp_path / "x.png").exists()
 

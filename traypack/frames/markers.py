@@ -95,10 +95,15 @@ def printable_marker(d: cv2.aruco.Dictionary, marker_id: int, size_mm: float, dp
     m = mm_to_px(margin_mm, dpi)
     page = np.full((side + 2 * m, side + 2 * m), 255, np.uint8)
     page[m : m + side, m : m + side] = marker_image(d, marker_id, side)
-    if label and m >= 12:
-        scale = max(0.3, m / 60.0)
-        cv2.putText(page, label, (m, m + side + int(m * 0.7)), cv2.FONT_HERSHEY_SIMPLEX, scale, 128,
-                    max(1, int(scale * 2)), cv2.LINE_AA)
+    # a small grey label in the bottom margin, outside the one-cell quiet zone the detector needs
+    cell = side / (d.markerSize + 2)
+    room = m - cell - 0.1 * m
+    if label and room >= 10:
+        scale = min(room / 30.0, side / 400.0)
+        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+        if tw <= side + m and th + base <= room:
+            cv2.putText(page, label, (m, page.shape[0] - int(0.1 * m) - base), cv2.FONT_HERSHEY_SIMPLEX, scale, 150,
+                        max(1, int(scale * 1.5)), cv2.LINE_AA)
     return page
 
 
