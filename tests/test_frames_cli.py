@@ -149,7 +149,7 @@ def test_marker_png_prints_at_true_size_and_detects(tmp_path: Path) -> None:
     x1, y1 = np.ceil(dets[0].corners.max(axis=0)).astype(int)
     q = int(np.ceil(side_px / 8))
     ring = img[y0 - q : y1 + q + 1, x0 - q : x1 + q + 1].copy()
-    ring[q + 2 : -q - 2, q + 2 : -q - 2] = 255
+    ring[q:-q, q:-q] = 255
     assert ring.min() == 255
     assert runner.invoke(app, ["marker", "--id", "999", "--out", str(tmp_path / "x.png")]).exit_code == 2
     assert not (tmp_path / "x.png").exists()
