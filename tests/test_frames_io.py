@@ -80,7 +80,12 @@ def test_extrinsics_forms_agree(tmp_path: Path) -> None:
     (tmp_path / "c.json").write_text(json.dumps({"matrix": T.tolist()}))
     (tmp_path / "d.txt").write_text("At time 12.5\n- Translation: [0.080, -0.010, 1.050]\n"
                                     f"- Rotation: in Quaternion [{q[0]:.6f}, {q[1]:.6f}, {q[2]:.6f}, {q[3]:.6f}]\n")
-    got = {n: read_extrinsics(tmp_path / n) for n in ("a.yml", "b.yml", "c.json", "d.txt")}
+    (tmp_path / "e.txt").write_text(  # ROS 2 tf2_echo prints several blocks; the last one counts
+        "At time 0.0\n- Translation: [9.0, 9.0, 9.0]\n- Rotation: in Quaternion (xyzw) [0.0, 0.0, 0.0, 1.0]\n"
+        "At time 0.5\n- Translation: [0.080, -0.010, 1.050]\n"
+        f"- Rotation: in Quaternion (xyzw) [{q[0]:.6f}, {q[1]:.6f}, {q[2]:.6f}, {q[3]:.6f}]\n"
+        "- Rotation: in RPY (radian) [0.1, 0.2, 0.3]\n- Matrix:\n  1.0 0.0 0.0 0.0\n")
+    got = {n: read_extrinsics(tmp_path / n) for n in ("a.yml", "b.yml", "c.json", "d.txt", "e.txt")}
     for e in got.values():
         assert np.allclose(e.T_base_camera, T, atol=1e-5)
     assert got["b.yml"].frame_id == "base_link" and got["a.yml"].frame_id == "base_footprint"
