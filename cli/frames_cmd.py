@@ -118,7 +118,7 @@ def localize(
     out: Annotated[Path, typer.Option("--out", help="poses.json to write.")],
     extrinsics: Annotated[Path | None, typer.Option("--extrinsics", help="T_base_camera (YAML/JSON or saved tf2_echo output). Without it poses are in the camera frame.")] = None,
     yaml_out: Annotated[Path | None, typer.Option("--yaml", help="Also write the poses as a YAML list of PoseStamped entries.")] = None,
-    overlay: Annotated[Path | None, typer.Option("--overlay", help="Also write an overlay PNG of the first image.")] = None,
+    overlay: Annotated[Path | None, typer.Option("--overlay", help="Also write an overlay PNG: the first image, drawn with the combined pose.")] = None,
     db: DbOption = None,
     clearance_mm: Annotated[float, typer.Option(help="Hand release height above the object's top, mm.")] = 20.0,
     corner_refinement: Annotated[str | None, typer.Option(help="none | subpix | contour | apriltag (default: the tray calibration's, else apriltag).")] = None,
@@ -155,7 +155,7 @@ def localize(
                 fps = mdb.footprints(names)
         caption = (f"{loc.verdict}: {len(loc.estimates[0].used_ids)} marker(s), reproj {loc.reprojection_rms_px:.2f} px, "
                    f"{len(loc.poses)} objects")
-        img = draw_overlay(images[0][1], intr, calib, loc.estimates[0].T_camera_tray, loc.estimates[0].detections,
+        img = draw_overlay(images[0][1], intr, calib, loc.T_camera_tray, loc.estimates[0].detections,
                            the_plan, fps, caption)
         files.append((overlay, _encode_png(img)))
     for path, data in files:
