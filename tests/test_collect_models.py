@@ -220,6 +220,7 @@ def test_langsam_threshold_zero_gives_one_full_size_mask_per_detection(langsam_a
     json.dumps(settings)
     assert settings["segmenter"] == "langsam" and settings["box_threshold"] == 0.0
     assert settings["text_threshold"] == 0.25 and settings["sam_model_type"] == "sam"
+    assert settings["sam_processor"] == "folder"
     assert settings["detector_path"] == str(Path(settings["detector"]))
 
 
@@ -291,6 +292,27 @@ def test_sam_variant_is_picked_by_the_config_model_type(variant: str, models: di
     assert segs and all(s.mask.shape == (H, W) and s.mask.dtype == bool for s in segs)
 
 
+def test_sam_folder_without_a_processor_config_gets_the_default_processor(models: dict[str, Path], image: np.ndarray,
+                                                                          tmp_path: Path) -> None:
+    from transformers import SamConfig, SamMaskDecoderConfig, SamModel, SamPromptEncoderConfig, SamVisionConfig
+
+    # 1024 px input like the released models (so the default SamImageProcessor fits), kept cheap by 64 px patches
+    vc = SamVisionConfig(hidden_size=16, num_hidden_layers=1, num_attention_heads=2, mlp_dim=32, image_size=1024,
+                         patch_size=64, output_channels=8, window_size=4, global_attn_indexes=[0], num_pos_feats=4,
+                         initializer_range=1.0)
+    pc = SamPromptEncoderConfig(hidden_size=8, image_size=1024, patch_size=64, mask_input_channels=4)
+    mc = SamMaskDecoderConfig(hidden_size=8, num_hidden_layers=1, num_attention_heads=2, mlp_dim=16, iou_head_hidden_dim=8)
+    folder = tmp_path / "sam_weights_only"
+    torch.manual_seed(5)
+    SamModel(SamConfig(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc,
+                       initializer_range=1.0)).save_pretrained(folder)
+    assert not (folder / "preprocessor_config.json").exists()
+    seg = LangSamSegmenter(detector=str(models["detector"]), sam=str(folder), box_threshold=0.0)
+    assert seg.settings()["sam_processor"] == "default"
+    masks, _ = seg.sam.masks(image, [(2.0, 3.0, 30.0, 40.0)])
+    assert masks.shape == (1, H, W) and masks.dtype == bool
+
+
 def test_langsam_rejects_bad_images(langsam_all: LangSamSegmenter) -> None:
     with pytest.raises(BadInput, match="RGB"):
         langsam_all.segment(np.zeros((H, W), np.uint8), "mug")
@@ -305,6 +327,14 @@ def test_nonexistent_detector_folder_is_named(models: dict[str, Path], tmp_path:
         LangSamSegmenter(detector=str(missing), sam=str(models["sam"]))
     msg = str(e.value)
     assert str(missing) in msg and "--detector DIR" in msg and "IDEA-Research/grounding-dino-tiny --local-dir DIR" in msg
+
+
+def test_relative_missing_folder_is_not_taken_for_a_hub_id(models: dict[str, Path], tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "models").mkdir()
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(BadInput, match=r"folder models/gdino does not exist"):
+        LangSamSegmenter(detector="models/gdino", sam=str(models["sam"]))
 
 
 def test_empty_sam_folder_is_named(models: dict[str, Path], tmp_path: Path) -> None:

@@ -198,7 +198,9 @@ def resolve_model_source(spec: str | None, default_hub_id: str, what: str, flag:
                 weights_hint(what, default_hub_id if not _looks_like_hub_id(spec) else spec, flag),
             )
         return ModelSource(spec=spec, path=p, hub_id=None)
-    if not _looks_like_hub_id(spec):
+    parent = p.parent
+    if not _looks_like_hub_id(spec) or (str(parent) not in ("", ".") and parent.is_dir()):
+        # a path (or "models/gdino" under an existing ./models): a missing folder, not a hub id
         raise BadInput(f"{what} folder {p} does not exist", weights_hint(what, default_hub_id, flag))
 
     from huggingface_hub import snapshot_download
@@ -239,7 +241,14 @@ def read_model_type(src: ModelSource, what: str, flag: str) -> str:
 
 
 def load_pretrained(loader: Callable[..., Any], src: ModelSource, what: str, flag: str, default_hub_id: str) -> Any:
-    """``loader(src.path)`` (a ``from_pretrained``) with every failure turned into BadInput naming the folder."""
+    """``loader(src.path)`` (a ``from_pretrained``) with every failure turned into BadInput naming the folder.
+
+    transformers' weight-loading progress bars are switched off meanwhile (the CLI draws its own).
+    """
+    from transformers.utils import logging as hf_logging
+
+    bars = hf_logging.is_progress_bar_enabled()
+    hf_logging.disable_progress_bar()
     try:
         return loader(str(src.path))
     except BadInput:
@@ -250,6 +259,9 @@ def load_pretrained(loader: Callable[..., Any], src: ModelSource, what: str, fla
             f"{what} folder {src.path} could not be loaded ({type(exc).__name__}: {msg[:300]})",
             weights_hint(what, src.hub_id or default_hub_id, flag),
         ) from exc
+    finally:
+        if bars:
+            hf_logging.enable_progress_bar()
 
 
 def _versions() -> dict[str, str]:

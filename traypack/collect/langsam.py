@@ -45,6 +45,12 @@ SAM_MODEL_CLASSES: dict[str, tuple[str, str]] = {
     "sam2": ("Sam2Model", "Sam2Processor"),
 }
 
+#: SAM model_type -> image processor class used when the folder ships no processor config (some hub copies
+#: of SAM 2, e.g. facebook/sam2-hiera-*-hf, carry only config.json and weights); defaults = the released models'.
+SAM_DEFAULT_IMAGE_PROCESSORS: dict[str, str] = {"sam": "SamImageProcessor", "sam_hq": "SamImageProcessor",
+                                                "sam2": "Sam2ImageProcessor"}
+_PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json")
+
 
 def select_detections(dets: list[Detection], hint: Box | None, max_detections: int) -> list[Detection]:
     """Keep the detections whose box centre lies in the XYXY ``hint`` box (all when None), best ``max_detections``."""
@@ -99,8 +105,14 @@ class TransformersSam:
                 f"{transformers.__version__} cannot run (no {model_cls_name})",
                 "upgrade transformers, or pass a plain SAM folder such as facebook/sam-vit-base",
             )
-        self.processor = load_pretrained(proc_cls.from_pretrained, self.source, what, flag, DEFAULT_SAM)
         self.model = load_pretrained(model_cls.from_pretrained, self.source, what, flag, DEFAULT_SAM)
+        if any((self.source.path / f).is_file() for f in _PROCESSOR_FILES):
+            self.processor = load_pretrained(proc_cls.from_pretrained, self.source, what, flag, DEFAULT_SAM)
+            self.processor_source = "folder"
+        else:  # weights without a processor config: the released models' default pre-processing
+            image_proc_cls = getattr(transformers, SAM_DEFAULT_IMAGE_PROCESSORS[self.model_type])
+            self.processor = proc_cls(image_processor=image_proc_cls())
+            self.processor_source = "default"
         self.model.to(self.device).eval()
         import inspect
 
@@ -191,6 +203,7 @@ class LangSamSegmenter:
             "sam": self.sam.source.spec,
             "sam_path": str(self.sam.source.path),
             "sam_model_type": self.sam.model_type,
+            "sam_processor": self.sam.processor_source,
             "mask_selection": "best of multimask by predicted IoU",
             "max_detections": self.max_detections,
             "device": str(self.sam.device),

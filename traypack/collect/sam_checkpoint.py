@@ -67,7 +67,7 @@ def _builder(model_type: str) -> Callable[[], Any]:
     from segment_anything import sam_model_registry
 
     if model_type not in sam_model_registry:
-        raise BadInput(f"unknown SAM model type {model_type!r}", f"pass --sam-model-type as one of {', '.join(sam_model_types())}")
+        raise BadInput(f"unknown SAM model type {model_type!r}", f"pass --sam-model as one of {', '.join(sam_model_types())}")
     build = sam_model_registry[model_type]
     return lambda: build(checkpoint=None)
 
@@ -77,11 +77,11 @@ def check_checkpoint_path(path: Path) -> None:
     if not path.exists():
         raise BadInput(
             f"SAM checkpoint {path} does not exist",
-            "pass the .pth file with --checkpoint (official files: "
+            "pass the .pth file with --sam-checkpoint (official files: "
             + ", ".join(OFFICIAL_CHECKPOINTS.values()) + ", from the segment-anything README on a machine with internet)",
         )
     if not path.is_file():
-        raise BadInput(f"SAM checkpoint {path} is not a file", "pass the .pth checkpoint file with --checkpoint")
+        raise BadInput(f"SAM checkpoint {path} is not a file", "pass the .pth checkpoint file with --sam-checkpoint")
 
 
 def load_state_dict_file(path: Path) -> dict[str, Any]:
@@ -108,10 +108,10 @@ def load_state_dict_file(path: Path) -> dict[str, Any]:
                 "pass an official segment-anything checkpoint or re-save yours with torch.save(model.state_dict())",
             ) from exc
         raise BadInput(f"SAM checkpoint {path} is not a readable torch file (weights-only unpickling failed)",
-                       "pass the .pth checkpoint file with --checkpoint") from exc
+                       "pass the .pth checkpoint file with --sam-checkpoint") from exc
     except Exception as exc:  # truncated file, not a torch file at all, ...
         raise BadInput(f"SAM checkpoint {path} is not a readable torch file ({type(exc).__name__}: {str(exc)[:200]})",
-                       "pass the .pth checkpoint file with --checkpoint") from exc
+                       "pass the .pth checkpoint file with --sam-checkpoint") from exc
     if isinstance(obj, dict):
         for key in ("model", "state_dict"):
             if key in obj and isinstance(obj[key], dict):
@@ -161,10 +161,10 @@ class SamCheckpointSegmenter:
         try:
             sam.load_state_dict(state, strict=True)
         except RuntimeError as exc:
-            hint = f"pass --sam-model-type matching the checkpoint ({', '.join(sam_model_types())})"
+            hint = f"pass --sam-model matching the checkpoint ({', '.join(sam_model_types())})"
             w = state.get("image_encoder.patch_embed.proj.weight")
             if isinstance(w, torch.Tensor) and w.ndim == 4 and int(w.shape[0]) in _EMBED_DIM_TO_TYPE:
-                hint = f"the checkpoint looks like {_EMBED_DIM_TO_TYPE[int(w.shape[0])]}: pass --sam-model-type {_EMBED_DIM_TO_TYPE[int(w.shape[0])]}"
+                hint = f"the checkpoint looks like {_EMBED_DIM_TO_TYPE[int(w.shape[0])]}: pass --sam-model {_EMBED_DIM_TO_TYPE[int(w.shape[0])]}"
             raise BadInput(
                 f"SAM checkpoint {self.checkpoint} does not fit model type {model_type!r} ({str(exc).splitlines()[0][:200]})",
                 hint,
