@@ -25,11 +25,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from traypack.collect.camera import CameraIntrinsics  # noqa: E402
-from traypack.collect.classical import ClassicalSegmenter  # noqa: E402
-from traypack.collect.register import footprint_mask  # noqa: E402
-from traypack.collect.scale import scale_from_camera  # noqa: E402
-from traypack.collect.synth import DEFAULT_K, aligned_iou, iou, load_ycb_footprints, make_topview  # noqa: E402
+from traypack.collect.camera import CameraIntrinsics
+from traypack.collect.classical import ClassicalSegmenter
+from traypack.collect.register import footprint_mask
+from traypack.collect.scale import scale_from_camera
+from traypack.collect.synth import (
+    DEFAULT_K,
+    aligned_iou,
+    iou,
+    load_ycb_footprints,
+    make_topview,
+)
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 

@@ -11,8 +11,17 @@ import typer
 from cli.common import DbOption, handles_bad_input
 from traypack.collect.backends import SEGMENTERS, make_segmenter
 from traypack.collect.camera import read_camera_file
-from traypack.collect.capture import Job, SourceImage, capture_camera, check_unique, jobs_from_dir, load_image, parse_box
-from traypack.collect.pipeline import CollectConfig, Outcome, collect as run_collect
+from traypack.collect.capture import (
+    Job,
+    SourceImage,
+    capture_camera,
+    check_unique,
+    jobs_from_dir,
+    load_image,
+    parse_box,
+)
+from traypack.collect.pipeline import CollectConfig, Outcome
+from traypack.collect.pipeline import collect as run_collect
 from traypack.db import resolve_db_path
 from traypack.db.folder import prompt_from_name
 from traypack.errors import BadInput

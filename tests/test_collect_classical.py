@@ -11,7 +11,7 @@ import pytest
 
 from traypack.collect.backends import make_segmenter
 from traypack.collect.classical import ClassicalSegmenter
-from traypack.collect.synth import load_ycb_footprints, make_topview, iou
+from traypack.collect.synth import iou, load_ycb_footprints, make_topview
 from traypack.errors import BadInput
 
 SHARED = Path(__file__).parents[1].parent / "shared"
@@ -80,14 +80,14 @@ def test_box_picks_one_of_two_objects(ycb) -> None:
     # the lemon is the right-hand component of the ground truth
     import cv2
 
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(v.gt_mask.astype(np.uint8))
+    _n, labels, stats, cents = cv2.connectedComponentsWithStats(v.gt_mask.astype(np.uint8))
     right = 1 + int(np.argmax(cents[1:, 0]))
     x, y, w, h = stats[right, :4]
     one = seg.segment(v.image, "lemon", box=(x - 5, y - 5, x + w + 5, y + h + 5))
     assert len(one) == 1
     assert iou(one[0].mask, labels == right) >= 0.93
     assert one[0].label == "lemon"
-    x0, y0, x1, y1 = one[0].box
+    x0, _y0, x1, _y1 = one[0].box
     assert abs(x0 - x) <= 3 and abs(x1 - (x + w)) <= 3
 
 

@@ -16,7 +16,12 @@ import typer
 from typer.testing import CliRunner
 
 from cli.main import app
-from traypack.collect.synth import aligned_iou, load_ycb_footprints, make_topview, write_scene_folder
+from traypack.collect.synth import (
+    aligned_iou,
+    load_ycb_footprints,
+    make_topview,
+    write_scene_folder,
+)
 from traypack.db import MaskDB
 
 SHARED = Path(__file__).parents[1].parent / "shared"

@@ -15,7 +15,12 @@ from traypack.collect.classical import ClassicalSegmenter
 from traypack.collect.pipeline import CollectConfig, collect
 from traypack.collect.register import footprint_mask
 from traypack.collect.scale import Scale, check_heights, scale_from_camera
-from traypack.collect.synth import DEFAULT_K, load_ycb_footprints, make_topview, write_camera_file
+from traypack.collect.synth import (
+    DEFAULT_K,
+    load_ycb_footprints,
+    make_topview,
+    write_camera_file,
+)
 from traypack.errors import BadInput
 
 SHARED = Path(__file__).parents[1].parent / "shared"
@@ -25,7 +30,7 @@ TUTORIAL_CAM = SHARED / "aruco" / "tutorial_camera_params.yml"
 
 def _numbers_after(text: str, key: str) -> list[float]:
     block = text.split(key, 1)[1]
-    data = re.search(r"data:\s*\[([^\]]*)\]", block, re.S)
+    data = re.search(r"data:\s*\[([^\]]*)\]", block, re.DOTALL)
     assert data is not None
     return [float(v) for v in data.group(1).replace("\n", " ").split(",")]
 
@@ -109,7 +114,7 @@ def brick() -> np.ndarray:
 
 
 def _run(img: np.ndarray, height: float, cfg: CollectConfig, background: np.ndarray | None = None):
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    _ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     src = SourceImage(rgb=img, data=buf.tobytes(), ext=".png", path=None, metadata={})
     job = Job(image="mem:img", name="brick", prompt="foam brick", height_mm=height)
     return collect([job], ClassicalSegmenter(background), cfg, None, preloaded={"mem:img": src})[0]
@@ -130,7 +135,7 @@ def test_tall_and_flat_objects_come_out_at_true_size(brick, tmp_path, height) ->
 
 def _with_marker(img: np.ndarray, marker_mm: float, camera_height_mm: float) -> np.ndarray:
     """Paste a DICT_4X4_50 marker (id 7) of side ``marker_mm`` lying on the floor, with a white quiet zone."""
-    side = int(round(marker_mm * DEFAULT_K[0, 0] / camera_height_mm))
+    side = round(marker_mm * DEFAULT_K[0, 0] / camera_height_mm)
     mk = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 7, side)
     q = side // 6
     tile = np.full((side + 2 * q, side + 2 * q), 255, np.uint8)
@@ -157,7 +162,7 @@ def test_outline_height_sets_where_the_silhouette_is_measured(brick, tmp_path) -
     v = make_topview(brick, 50.0, np.random.default_rng(9), offset_mm=(0.0, 0.0))
     write_camera_file(tmp_path / "cam.yml")
     cfg = CollectConfig(camera=read_camera_file(tmp_path / "cam.yml"), camera_height_mm=500.0, dry_run=True)
-    ok, buf = cv2.imencode(".png", v.image)
+    _ok, buf = cv2.imencode(".png", v.image)
     src = SourceImage(rgb=v.image, data=buf.tobytes(), ext=".png", path=None, metadata={})
     seg = ClassicalSegmenter(v.background)
     at_top = collect([Job("m", "b", "brick", 150.0)], seg, cfg, None, preloaded={"m": src})[0]

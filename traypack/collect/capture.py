@@ -53,7 +53,7 @@ class SourceImage:
 
 
 def _iso(ts: float) -> str:
-    return _dt.datetime.fromtimestamp(ts, _dt.timezone.utc).replace(microsecond=0).isoformat()
+    return _dt.datetime.fromtimestamp(ts, _dt.UTC).replace(microsecond=0).isoformat()
 
 
 def _exif_time(data: bytes) -> str | None:
@@ -130,7 +130,7 @@ def capture_camera(device: str, frames: int = 1, warmup: int = 5, lock_exposure:
     ok, buf = cv2.imencode(".png", bgr)
     if not ok:  # pragma: no cover
         raise BadInput("could not encode the captured frame", "check the camera")
-    now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     meta = {"source": "camera", "device": device, "frames": got, "exposure_locked": locked, "capture_time": now}
     return SourceImage(rgb=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), data=buf.tobytes(), ext=".png", path=None, metadata=meta)
 

@@ -332,7 +332,7 @@ class ClassicalSegmenter:
         """
         h, w = shape
         if box is not None:
-            x0, y0, x1, y1 = (int(round(v)) for v in box)
+            x0, y0, x1, y1 = (round(v) for v in box)
             x0, y0 = max(0, x0), max(0, y0)
             x1, y1 = min(w, x1), min(h, y1)
             if x1 <= x0 or y1 <= y0:
@@ -369,7 +369,7 @@ class ClassicalSegmenter:
         f = min(1.0, c.grabcut_max_side / max(h, w))
         small = cv2.resize(image, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1 else image
         m = cv2.resize(mask.astype(np.uint8), (small.shape[1], small.shape[0]), interpolation=cv2.INTER_NEAREST)
-        band = max(2, int(round(6 * f)))
+        band = max(2, round(6 * f))
         sure_fg = cv2.erode(m, _disk(band))
         maybe = cv2.dilate(m, _disk(band))
         gc = np.full(m.shape, cv2.GC_BGD, np.uint8)
@@ -380,7 +380,7 @@ class ClassicalSegmenter:
             return mask
         bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
         try:
-            cv2.grabCut(cv2.cvtColor(small, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd, c.grabcut_iters, cv2.GC_INIT_WITH_MASK)
+            cv2.grabCut(cv2.cvtColor(small, cv2.COLOR_RGB2BGR), gc, (0, 0, 1, 1), bgd, fgd, c.grabcut_iters, cv2.GC_INIT_WITH_MASK)
         except cv2.error:
             return mask
         prob = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.float32)

@@ -177,9 +177,9 @@ def _without_marker(results: list[Segmentation], corners: np.ndarray | None) -> 
     if corners is None or not results:
         return results
     h, w = results[0].mask.shape
-    quad = np.zeros((h, w), np.uint8)
-    cv2.fillConvexPoly(quad, np.round(corners).astype(np.int32), 1)
-    quad = cv2.dilate(quad, np.ones((7, 7), np.uint8)) > 0
+    poly = np.zeros((h, w), np.uint8)
+    cv2.fillConvexPoly(poly, np.round(corners).astype(np.int32), 1)
+    quad = cv2.dilate(poly, np.ones((7, 7), np.uint8)) > 0
     out = []
     for r in results:
         a = np.count_nonzero(r.mask)
@@ -203,7 +203,7 @@ def _wall_note(seg: Segmentation, scale: Scale, cfg: CollectConfig, height_mm: f
         return None
     k = (cfg.camera_height_mm - height_mm) / cfg.camera_height_mm
     cx, cy = cfg.camera.principal_point
-    M = np.float32([[k, 0, (1 - k) * cx], [0, k, (1 - k) * cy]])
+    M = np.array([[k, 0, (1 - k) * cx], [0, k, (1 - k) * cy]], dtype=np.float32)
     m8 = seg.mask.astype(np.uint8)
     base = cv2.warpAffine(m8, M, (m8.shape[1], m8.shape[0]), flags=cv2.INTER_NEAREST) > 0
     return float(np.count_nonzero(base & ~seg.mask)) * scale.mm_per_px_x * scale.mm_per_px_y
@@ -229,7 +229,7 @@ def write_preview(path: Path, img: SourceImage, seg: Segmentation | None, title:
         bgr = cv2.addWeighted(tint, 0.45, bgr, 0.55, 0)
         contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(bgr, contours, -1, colour, 2)
-        x0, y0, x1, y1 = (int(round(v)) for v in seg.box)
+        x0, y0, x1, y1 = (round(v) for v in seg.box)
         cv2.rectangle(bgr, (x0, y0), (x1, y1), (230, 180, 40), 1)
     cv2.putText(bgr, title, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(bgr, title, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
@@ -358,7 +358,7 @@ def _register(db: MaskDB, store: ImageStore | None, key: str, img: SourceImage, 
             "intrinsics": cfg.camera.path if cfg.camera else None,
             "intrinsics_sha256": cfg.camera.sha256 if cfg.camera else None,
             "objects": [p.name for p in planned],
-            "registered_at": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+            "registered_at": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
         })
         w, h = img.size
         with db.transaction():

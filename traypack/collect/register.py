@@ -62,8 +62,8 @@ def footprint_mask(mask: np.ndarray, scale: Scale, mm_per_px: float = 1.0,
     sub = np.pad(m[y : y + h, x : x + w], pad).astype(np.float32)
     fx = scale.mm_per_px_x / mm_per_px
     fy = scale.mm_per_px_y / mm_per_px
-    out_w = max(1, int(round(sub.shape[1] * fx)))
-    out_h = max(1, int(round(sub.shape[0] * fy)))
+    out_w = max(1, round(sub.shape[1] * fx))
+    out_h = max(1, round(sub.shape[0] * fy))
     interp = cv2.INTER_AREA if fx < 1 and fy < 1 else cv2.INTER_LINEAR
     res = cv2.resize(sub, (out_w, out_h), interpolation=interp) >= 0.5
     if not res.any():

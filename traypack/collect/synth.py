@@ -62,7 +62,7 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float
     """Zero-mean, unit-std low-frequency noise field, float32 (H, W)."""
     f = max(1, int(sigma // 3))  # large blurs: draw and blur at 1/f resolution, then interpolate up
     small = (max(2, -(-shape[0] // f)), max(2, -(-shape[1] // f)))
-    n = rng.standard_normal(small, dtype=np.float32)
+    n: np.ndarray = rng.standard_normal(small, dtype=np.float32)
     n = cv2.GaussianBlur(n, (0, 0), sigma / f)
     if f > 1:
         n = cv2.resize(n, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
@@ -234,7 +234,7 @@ def make_topview(
         scale = float(np.sqrt(abs(np.linalg.det(M))))
         ss = src
         if scale < 1.0:
-            k = max(1, int(round(0.5 / scale)))
+            k = max(1, round(0.5 / scale))
             ss = cv2.blur(src, (2 * k + 1, 2 * k + 1))
         return cv2.warpAffine(ss, Mfull, (W, H), flags=cv2.INTER_LINEAR, borderValue=0)
 
@@ -255,7 +255,7 @@ def make_topview(
     # object top texture: base colour, shading, a label band of a second colour, a few print marks
     obj_tex = _smooth_noise(rng, (H, W), 6.0)
     top = obj_rgb[None, None, :] * (1.0 + 0.10 * obj_tex[..., None])
-    band = np.zeros((H, W), np.float32)
+    band: np.ndarray = np.zeros((H, W), np.float32)
     ys_t, xs_t = np.nonzero(top_cov > 0.5)
     if ys_t.size:
         y0, y1 = ys_t.min(), ys_t.max()
@@ -277,7 +277,7 @@ def make_topview(
     if shadow:
         ang = rng.uniform(0, 2 * np.pi)
         dist = rng.uniform(4, 14) * (1.0 + height_mm / 100.0)
-        Ms = np.float32([[1, 0, dist * np.cos(ang)], [0, 1, dist * np.sin(ang)]])
+        Ms = np.array([[1, 0, dist * np.cos(ang)], [0, 1, dist * np.sin(ang)]], dtype=np.float32)
         sh = cv2.warpAffine(np.maximum(sil, walls), Ms, (W, H))
         blur = rng.uniform(5, 14)
         sh = cv2.GaussianBlur(np.maximum(sh, sil), (0, 0), blur)
@@ -337,8 +337,8 @@ def aligned_iou(a: np.ndarray, b: np.ndarray) -> float:
     yb, xb = np.nonzero(b)
     if ya.size == 0 or yb.size == 0:
         return 0.0
-    dy = int(round(yb.mean() - ya.mean()))
-    dx = int(round(xb.mean() - xa.mean()))
+    dy = round(yb.mean() - ya.mean())
+    dx = round(xb.mean() - xa.mean())
     ya, xa = ya + dy, xa + dx
     y0 = min(ya.min(), yb.min())
     x0 = min(xa.min(), xb.min())
