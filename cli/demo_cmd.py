@@ -1,4 +1,4 @@
-"""`traypack demo`: the main job end to end on shipped data."""
+"""`traypack demo`: the main job end to end on shipped data (photos -> collect -> pack -> localize -> report)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from cli.common import handles_bad_input
-from cli.pack_cmd import print_plan_summary
 from traypack.demo import run_demo
 
 
@@ -21,12 +20,28 @@ def register(app: typer.Typer) -> None:
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder (created; only a previous demo's folder is reused).")] = Path("out/demo"),
 ) -> None:
-    """Build the shipped catalog DB and plan the demo object list with the default strategy and the paper's baselines."""
+    """Synthetic photos of the demo objects -> collect (classical) -> pack (default and the paper's baselines) ->
+    synthetic tray photo with marker -> localize -> report. Writes only inside --out."""
+    from traypack.report.compare import table_text
+
     t0 = time.perf_counter()
     res = run_demo(out)
-    for name, plan in res.plans.items():
-        typer.echo(f"== {name} ==")
-        print_plan_summary(plan)
-    typer.echo(f"demo done in {time.perf_counter() - t0:.1f} s; outputs in {out}/:")
-    for f in res.files:
-        typer.echo(f"  {f}")
+    for note in res.notes:
+        typer.echo(f"note: {note}")
+    typer.echo(f"collected {res.figures.get('collected')} footprints from synthetic photos into {res.db}")
+    typer.echo(table_text([{**_row(k, p)} for k, p in res.plans.items()]))
+    e = res.figures.get("exp2_recovery_error_mm") or {}
+    avg = res.figures.get("exp2_average_shift_cm")
+    if isinstance(e, dict) and e.get("mean") is not None:
+        typer.echo(f"experiment II: {e['matched']}/{e['placed']} objects matched, average shift {avg:.2f} cm; "
+                   f"measured vs simulated shift: mean error {e['mean']:.2f} mm, max {e['max']:.2f} mm")
+    stages = ", ".join(f"{k} {v:.1f} s" for k, v in res.timing_s.items() if k != "total")
+    typer.echo(f"stages: {stages}")
+    typer.echo(f"demo done in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
+    typer.echo(f"report: {res.report}")
+
+
+def _row(label: str, plan):  # type: ignore[no-untyped-def]
+    from traypack.report.compare import table_row
+
+    return table_row(label, plan)

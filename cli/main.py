@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from cli import collect_cmd, db_cmd, demo_cmd, frames_cmd, pack_cmd
+from cli import report_cmd
 
 app = typer.Typer(
     name="traypack",
@@ -19,6 +20,7 @@ pack_cmd.register(app)
 collect_cmd.register(app)
 frames_cmd.register(app)
 demo_cmd.register(app)
+report_cmd.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,144 @@
+"""Assemble a report folder: pictures (PNG), machine-readable JSON and one self-contained HTML page.
+
+:class:`Report` collects sections in memory; :meth:`Report.write` creates the folder and writes every file
+atomically (report.html last), so a run that fails on bad input earlier writes nothing. Files:
+
+- ``report.html``: the page (images embedded; opens offline).
+- ``plan_<label>.png`` per plan; ``compare.png`` (experiment I); ``figure6.png`` (experiment II);
+  ``replan.png`` (feedback); ``localize_overlay.png``.
+- ``report.json``: every table of the page (schemas traypack.compare/1, traypack.actual/1,
+  traypack.robustness/1, traypack.replan/1), ``actual.json`` / ``robustness_<label>.json`` / ``replan.json``
+  alone as well.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from traypack.errors import BadInput
+from traypack.footprint import Footprint
+from traypack.plan import Plan, dumps_plan, write_atomic
+from traypack.render import render_plan
+from traypack.report import html as H
+from traypack.report.actual import ActualResult, figure6
+from traypack.report.compare import Comparison, side_by_side
+from traypack.report.feedback import Replan
+from traypack.report.robustness import Robustness
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    a = np.asarray(rgb)
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(a, cv2.COLOR_RGB2BGR) if a.ndim == 3 else a,
+                           [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    assert ok
+    return buf.tobytes()
+
+
+def safe_label(label: str) -> str:
+    """A file-name-safe form of a label (letters, digits, '-', '_')."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", label).strip("_") or "plan"
+
+
+class Report:
+    """A report being built: ``files`` (name -> bytes), ``data`` (JSON-ready), and the HTML page."""
+
+    def __init__(self, title: str, footprints: Mapping[str, Footprint] | None = None, subtitle: str = "") -> None:
+        self.page = H.Page(title, subtitle)
+        self.footprints: dict[str, Footprint] = dict(footprints or {})
+        self.files: dict[str, bytes] = {}
+        self.data: dict[str, Any] = {"schema": "traypack.report/1", "plans": {}}
+
+    # -- sections ---------------------------------------------------------------------------------------------
+    def add_plan(self, label: str, plan: Plan, heading: str | None = None) -> None:
+        """A plan's picture, metrics, timing and placements."""
+        pic = render_plan(plan, self.footprints)
+        fname = f"plan_{safe_label(label)}.png"
+        self.files[fname] = _png(pic)
+        self.page.add(heading or f"Plan: {label}", H.plan_section(plan, pic))
+        self.data["plans"][label] = {"strategy": plan.strategy, "metrics": plan.metrics, "timing_ms": plan.timing_ms,
+                                     "unplaced": [{"name": p.name, "reason": p.reason} for p in plan.unplaced],
+                                     "picture": fname}
+
+    def add_comparison(self, comp: Comparison) -> None:
+        """Experiment I: the table and the plans side by side."""
+        pic = side_by_side(comp, self.footprints)
+        self.files["compare.png"] = _png(pic)
+        self.data["compare"] = comp.to_json()
+        self.page.add("Experiment I: default strategy against the paper's methods", H.compare_section(comp.table(), pic))
+
+    def add_actual(self, plan: Plan, res: ActualResult, heading: str = "Experiment II: planned against actual placement") -> None:
+        """Experiment II: table 1 and figure 6."""
+        pic = figure6(plan, res, self.footprints)
+        self.files["figure6.png"] = _png(pic)
+        j = res.to_json()
+        self.files["actual.json"] = (json.dumps(j, indent=2) + "\n").encode()
+        self.data["actual"] = j
+        self.page.add(heading, H.actual_section(j, pic))
+
+    def add_robustness(self, label: str, rob: Robustness) -> None:
+        """Monte-Carlo robustness of one plan (and the safe-gap search when it was run)."""
+        j = rob.to_json()
+        self.files[f"robustness_{safe_label(label)}.json"] = (json.dumps(j, indent=2) + "\n").encode()
+        self.data.setdefault("robustness", {})[label] = j
+        self.page.add(f"Robustness to placement error: {label}", H.robustness_section(j))
+
+    def add_replan(self, rp: Replan) -> None:
+        """Feedback: the re-plan around the observed tray."""
+        pic = render_plan(rp.plan, self.footprints, title=f"re-planned: {rp.plan.metrics.get('placed')}/"
+                          f"{rp.plan.metrics.get('requested')} placed ({len(rp.on_tray)} on the tray, {len(rp.kept)} kept, "
+                          f"{rp.plan.metrics.get('replanned', 0)} re-planned)")
+        self.files["replan.png"] = _png(pic)
+        self.files["replan.json"] = (json.dumps(rp.to_json(), indent=2) + "\n").encode()
+        self.files["plan_replanned.json"] = dumps_plan(rp.plan).encode()
+        self.data["replan"] = rp.to_json()
+        self.page.add("Feedback: re-plan around the observed tray", H.replan_section(rp.to_json(), pic)
+                      + H.plan_section(rp.plan, None))
+
+    def add_poses(self, poses: Mapping[str, Any], overlay_rgb: np.ndarray | None = None) -> None:
+        """Localisation (poses.json content) and its overlay picture."""
+        if overlay_rgb is not None:
+            self.files["localize_overlay.png"] = _png(overlay_rgb)
+        self.data["poses"] = {"frame_id": poses.get("frame_id"), "localization": poses.get("localization"),
+                              "objects": len(poses.get("objects", []))}
+        self.page.add("Robot poses (localize)", H.poses_section(poses, overlay_rgb))
+
+    def add_html(self, title: str, fragment: str) -> None:
+        """A free section (trusted HTML fragment)."""
+        self.page.add(title, fragment)
+
+    # -- output -------------------------------------------------------------------------------------------------
+    def html(self) -> str:
+        return self.page.render()
+
+    def write(self, out: Path) -> list[Path]:
+        """Create ``out`` (its parent must exist) and write every file; report.html last. Returns the paths."""
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise BadInput(f"--out {out} is a file", "pass a folder for the report")
+        if not out.parent.exists():
+            raise BadInput(f"folder {out.parent} does not exist", "create it or pass another --out")
+        out.mkdir(exist_ok=True)
+        paths = []
+        files = dict(self.files)
+        files["report.json"] = (json.dumps(self.data, indent=2, default=_json_default) + "\n").encode()
+        for name, data in files.items():
+            write_atomic(out / name, data)
+            paths.append(out / name)
+        write_atomic(out / "report.html", self.html())
+        paths.append(out / "report.html")
+        return paths
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
