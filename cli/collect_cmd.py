@@ -20,7 +20,7 @@ from traypack.collect.capture import (
     load_image,
     parse_box,
 )
-from traypack.collect.pipeline import CollectConfig, Outcome
+from traypack.collect.pipeline import CollectConfig, Outcome, validate
 from traypack.collect.pipeline import collect as run_collect
 from traypack.db import resolve_db_path
 from traypack.db.folder import prompt_from_name
@@ -114,7 +114,7 @@ def collect(
         background_size=bg_img.size if bg_img is not None else None, force=force, replace=replace,
         dry_run=dry_run, preview_dir=preview, each_detection=each_detection,
     )
-    cfg.check()
+    validate(jobs, cfg, preloaded)  # every cheap check before loading any model
     if segmenter == "classical" and any(v is not None for v in (detector, sam, sam_checkpoint, sam_model, box_threshold, text_threshold, model_device)):
         raise BadInput("model options (--detector, --sam, ...) do not apply to the classical segmenter",
                        "drop them or pass --segmenter langsam / sam-checkpoint")
@@ -130,7 +130,8 @@ def collect(
     n_images = len({j.image for j in jobs})
     if sys.stderr.isatty():
         with typer.progressbar(length=n_images, label="collect", file=sys.stderr) as bar:
-            outcomes = run_collect(jobs, seg, cfg, db_path, preloaded=preloaded, progress=lambda _k: bar.update(1))
+            outcomes = run_collect(jobs, seg, cfg, db_path, preloaded=preloaded, progress=lambda _k: bar.update(1),
+                                   validated=True)
     else:
         done = [0]
 
@@ -138,7 +139,7 @@ def collect(
             done[0] += 1
             typer.echo(f"[{done[0]}/{n_images}] {key}", err=True)
 
-        outcomes = run_collect(jobs, seg, cfg, db_path, preloaded=preloaded, progress=step)
+        outcomes = run_collect(jobs, seg, cfg, db_path, preloaded=preloaded, progress=step, validated=True)
     _print_table(outcomes, dry_run)
     failed = [o for o in outcomes if not o.ok]
     verb = "would register" if dry_run else "registered"

@@ -250,6 +250,8 @@ def _plan_image(key: str, group: list[Job], img: SourceImage, segmenter: Segment
                 results = segmenter.segment(img.rgb, job.prompt, job.box)
             except BadInput as exc:
                 raise _Failed(exc.line()) from exc
+            except Exception as exc:
+                raise _Failed(f"segmenter {getattr(segmenter, 'name', '?')} failed: {type(exc).__name__}: {exc}") from exc
             results = _without_marker(results, corners)
         except _Failed as exc:
             planned.append(_Planned(job, job.name, None, None, Outcome(job.name, key, False, str(exc))))
@@ -303,13 +305,15 @@ def _plan_image(key: str, group: list[Job], img: SourceImage, segmenter: Segment
 
 def collect(jobs: list[Job], segmenter: Segmenter, cfg: CollectConfig, db_path: Path | None,
             preloaded: dict[str, SourceImage] | None = None,
-            progress: Callable[[str], None] | None = None) -> list[Outcome]:
+            progress: Callable[[str], None] | None = None, validated: bool = False) -> list[Outcome]:
     """Run ``jobs``: validate all (BadInput, nothing written), then one image at a time.
 
     ``db_path`` is the DB to register into (created when missing, unless ``cfg.dry_run``; in a dry run an
-    existing DB is only read). Returns one :class:`Outcome` per object, in job order.
+    existing DB is only read). ``validated``: the caller already ran :func:`validate` on these jobs.
+    Returns one :class:`Outcome` per object, in job order.
     """
-    validate(jobs, cfg, preloaded)
+    if not validated:
+        validate(jobs, cfg, preloaded)
     pre = preloaded or {}
     if cfg.preview_dir is not None:
         if cfg.preview_dir.exists() and not cfg.preview_dir.is_dir():
