@@ -364,36 +364,52 @@ class ClassicalSegmenter:
         return out
 
     def _grabcut(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Refine ``mask`` (H, W) bool with GrabCut inside the object's box plus a margin.
+
+        The crop is scaled down so its longer side is at most ``grabcut_max_side`` pixels; only a band
+        around the colour result's edge may change.
+        """
         c = self.config
-        h, w = mask.shape
+        H, W = mask.shape
+        x, y, bw, bh = cv2.boundingRect(mask.astype(np.uint8))
+        mg = max(12, int(0.15 * max(bw, bh)))
+        x0, y0, x1, y1 = max(0, x - mg), max(0, y - mg), min(W, x + bw + mg), min(H, y + bh + mg)
+        crop_img, crop_m = image[y0:y1, x0:x1], mask[y0:y1, x0:x1]
+        h, w = crop_m.shape
         f = min(1.0, c.grabcut_max_side / max(h, w))
-        small = cv2.resize(image, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1 else image
-        m = cv2.resize(mask.astype(np.uint8), (small.shape[1], small.shape[0]), interpolation=cv2.INTER_NEAREST)
-        band = max(2, round(6 * f))
+        small = cv2.resize(crop_img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1 else crop_img
+        m = cv2.resize(crop_m.astype(np.uint8), (small.shape[1], small.shape[0]), interpolation=cv2.INTER_NEAREST)
+        band = max(2, round(4 * f))
         sure_fg = cv2.erode(m, _disk(band))
         maybe = cv2.dilate(m, _disk(band))
         gc = np.full(m.shape, cv2.GC_BGD, np.uint8)
         gc[maybe > 0] = cv2.GC_PR_BGD
         gc[m > 0] = cv2.GC_PR_FGD
         gc[sure_fg > 0] = cv2.GC_FGD
-        if not (gc == cv2.GC_FGD).any():
+        if not (gc == cv2.GC_FGD).any() or not (gc == cv2.GC_BGD).any():
             return mask
         bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
         try:
-            cv2.grabCut(cv2.cvtColor(small, cv2.COLOR_RGB2BGR), gc, (0, 0, 1, 1), bgd, fgd, c.grabcut_iters, cv2.GC_INIT_WITH_MASK)
+            cv2.grabCut(cv2.cvtColor(np.ascontiguousarray(small), cv2.COLOR_RGB2BGR), gc, (0, 0, 1, 1), bgd, fgd,
+                        c.grabcut_iters, cv2.GC_INIT_WITH_MASK)
         except cv2.error:
             return mask
         prob = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.float32)
-        up = cv2.resize(cv2.GaussianBlur(prob, (0, 0), 0.6), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5
+        if f < 1:
+            prob = cv2.resize(cv2.GaussianBlur(prob, (0, 0), 0.6), (w, h), interpolation=cv2.INTER_LINEAR)
+        up = prob >= 0.5
         # only the boundary band may change; inside and far outside keep the colour result
-        band_full = cv2.dilate(mask.astype(np.uint8), _disk(int(band / f))) > 0
-        core = cv2.erode(mask.astype(np.uint8), _disk(int(band / f))) > 0
+        r = max(1, int(band / f))
+        band_full = cv2.dilate(crop_m.astype(np.uint8), _disk(r)) > 0
+        core = cv2.erode(crop_m.astype(np.uint8), _disk(r)) > 0
         refined = core | (up & band_full)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(refined.astype(np.uint8), connectivity=8)
         if n <= 1:
             return mask
         keep = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        return labels == keep
+        out = np.zeros_like(mask)
+        out[y0:y1, x0:x1] = labels == keep
+        return out
 
     def _result(self, mask: np.ndarray, score: np.ndarray, thr: float, prompt: str, rank: int,
                 n_others: int) -> Segmentation:
