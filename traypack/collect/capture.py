@@ -100,17 +100,17 @@ def capture_camera(device: str, frames: int = 1, warmup: int = 5, lock_exposure:
     try:
         if not cap.isOpened():
             raise BadInput(f"could not open camera {device!r}", "check --device (a camera index such as 0, or a video file)")
-        first_ok = False
         for _ in range(max(0, warmup)):
-            ok, _f = cap.read()
-            first_ok = first_ok or ok
+            cap.read()
         locked = False
         if lock_exposure:
             exposure = cap.get(cv2.CAP_PROP_EXPOSURE)
-            # V4L2: 1 = manual (0.25 in OpenCV's legacy mapping); then pin the current exposure value
+            # switch auto exposure off (V4L2: 1 = manual; 0.25 in OpenCV's legacy DirectShow-style mapping),
+            # then pin the exposure the automatic mode had settled on (best effort: not every driver takes it)
             for manual in (1.0, 0.25):
                 if cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, manual):
-                    locked = bool(cap.set(cv2.CAP_PROP_EXPOSURE, exposure)) or exposure != 0
+                    locked = True
+                    cap.set(cv2.CAP_PROP_EXPOSURE, exposure)
                     break
         acc: np.ndarray | None = None
         got = 0
@@ -120,7 +120,7 @@ def capture_camera(device: str, frames: int = 1, warmup: int = 5, lock_exposure:
                 break
             acc = f.astype(np.float64) if acc is None else acc + f
             got += 1
-        if acc is None or (got == 0 and not first_ok):
+        if acc is None:
             raise BadInput(f"camera {device!r} delivered no frames", "check the camera, or lower --frames")
         if got < frames:
             raise BadInput(f"camera {device!r} delivered {got} of {frames} frames", "lower --frames")
