@@ -82,7 +82,7 @@ def report(
     gap_mm: Annotated[float | None, typer.Option("--gap-mm", help="With --compare: clearance between objects, mm (default the planner's).", show_default=False)] = None,
     hand: Annotated[str, typer.Option("--hand", help="With --compare: hsr, none, or WIDTH,THICKNESS,OPENING mm.")] = "hsr",
     rotations: Annotated[int, typer.Option("--rotations", help="With --compare: yaws to try.")] = 24,
-    actual: Annotated[Path | None, typer.Option("--actual", help="Photo of the tray after placing, marker visible (experiment II on the first plan).", show_default=False)] = None,
+    actual: Annotated[list[Path] | None, typer.Option("--actual", help="Photo of the tray after placing, marker visible (experiment II); repeat once per plan for several sets.", show_default=False)] = None,
     camera: Annotated[Path | None, typer.Option("--camera", help="Intrinsics of the photo's camera (OpenCV or ROS YAML).", show_default=False)] = None,
     tray: Annotated[Path | None, typer.Option("--tray", help="Tray calibration YAML (markers), as for localize.", show_default=False)] = None,
     object_plane: Annotated[str, typer.Option("--object-plane", help="Measure centroids on the floor, or move them to each object's top / mid height (tall objects, oblique camera).")] = "floor",
@@ -128,20 +128,23 @@ def report(
                 label = f"{label}_{len(plans)}"
             plans.append((label, p))
             names += [pl.name for pl in p.placements]
-    if actual is not None and compare:
-        raise BadInput("--actual measures a plan.json, not --compare", "run the comparison and experiment II separately")
-    if actual is not None and len(plans) != 1:
-        raise BadInput("--actual measures one plan", "pass exactly one plan.json with --actual")
+    photos_in = list(actual or [])
+    if photos_in and compare:
+        raise BadInput("--actual measures plan.json files, not --compare", "run the comparison and experiment II separately")
+    if photos_in and len(photos_in) != len(plans):
+        raise BadInput(f"{len(photos_in)} --actual photo(s) for {len(plans)} plan(s)",
+                       "pass one --actual photo per plan.json, in the same order")
     if trials < 1:
         raise BadInput(f"--trials must be at least 1, got {trials}", "pass e.g. --trials 500")
     need_fps = compare or shift_sigma_mm is not None
     fps = _footprints(db, names, need_fps, "--compare" if compare else "--shift-sigma-mm")
     for label, p in plans:
         _check_sha(p, fps, label)
-    photo = intr = calib = None
-    if actual is not None:
+    photos: list[np.ndarray] = []
+    intr = calib = None
+    if photos_in:
         intr, calib = _photo_inputs(camera, tray, "--actual")
-        photo = read_photo(actual)
+        photos = [read_photo(p) for p in photos_in]
     poses_doc = None
     if poses is not None:
         if not poses.is_file():
@@ -162,21 +165,26 @@ def report(
         typer.echo(table_text(comp.table()))
     for label, p in plans:
         rep.add_plan(label, p)
-    if actual is not None:
+    sets = []
+    for (label, the_plan), photo, path in zip(plans[: len(photos)], photos, photos_in, strict=True):
         from traypack.report.actual import measure_photo
 
-        assert photo is not None
-        res = measure_photo(plans[0][1], photo, intr, calib, fps, res_mm=res_mm, object_plane=object_plane, name=str(actual))
-        rep.add_actual(plans[0][1], res)
+        res = measure_photo(the_plan, photo, intr, calib, fps, res_mm=res_mm, object_plane=object_plane, name=str(path))
+        multi = len(photos) > 1
+        rep.add_actual(the_plan, res, f"Experiment II: {label} against {path.name}" if multi else
+                       "Experiment II: planned against actual placement", label if multi else None)
+        sets.append((label, res))
         avg = res.average_distance_cm
-        typer.echo(f"experiment II: {len(res.matched)} matched, average shift "
+        typer.echo(f"experiment II{' ' + label if multi else ''}: {len(res.matched)} matched, average shift "
                    f"{'n/a' if avg is None else f'{avg:.2f} cm'}, {len(res.missing)} not found, {len(res.extra)} extra")
         for m in res.matched:
             typer.echo(f"  {m.name:<28} dx {m.dx_mm / 10:+.2f} cm  dy {m.dy_mm / 10:+.2f} cm  |d| {m.dist_mm / 10:.2f} cm")
-        for m in res.missing:
-            typer.echo(f"  NOT FOUND {m['name']}: {m['reason']}")
+        for miss in res.missing:
+            typer.echo(f"  NOT FOUND {miss['name']}: {miss['reason']}")
         for e in res.extra:
             typer.echo(f"  EXTRA blob at ({e['centroid_mm'][0]:.0f}, {e['centroid_mm'][1]:.0f}) mm: {e['reason']}")
+    if len(sets) > 1:
+        rep.add_table1(sets)
     if shift_sigma_mm is not None:
         from traypack.report.robustness import perturb, safe_gap
 
@@ -214,12 +222,17 @@ def replan(
     """Observe the tray, keep what is on it and every still-feasible planned position, re-plan the rest.
 
     Exit 0: all placed; 1: some unplaced; 2: bad input."""
+    from traypack.plan import dumps_plan, write_atomic
     from traypack.render import render_plan, write_png
-    from traypack.report.actual import rectify, segment_tray, segmentation_from_mask, tray_pose_from_photo
+    from traypack.report.actual import (
+        rectify,
+        segment_tray,
+        segmentation_from_mask,
+        tray_pose_from_photo,
+    )
     from traypack.report.build import Report
     from traypack.report.feedback import replan as run_replan
     from traypack.report.robustness import tray_from_plan
-    from traypack.plan import dumps_plan, write_atomic
 
     if (observed is None) == (observed_mask is None):
         raise BadInput("give exactly one of --observed PHOTO and --observed-mask PNG", "e.g. --observed tray.png --camera cam.yml --tray tray.yml")
@@ -246,8 +259,8 @@ def replan(
         assert observed_mask is not None
         if camera is not None or tray is not None:
             raise BadInput("--camera/--tray go with --observed PHOTO, not --observed-mask", "drop them")
-        m = read_photo(observed_mask, "observed mask")
-        seg = segmentation_from_mask(m.max(axis=2) if m.ndim == 3 else m, t.length_mm, t.width_mm)
+        mask = read_photo(observed_mask, "observed mask")
+        seg = segmentation_from_mask(mask.max(axis=2) if mask.ndim == 3 else mask, t.length_mm, t.width_mm)
     rp = run_replan(the_plan, fps, seg, t, observed_margin_mm)
     text = dumps_plan(rp.plan)
     image = render_plan(rp.plan, fps) if png is not None else None

@@ -3,16 +3,27 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.conftest import GOLDEN
-from tests.report_scenes import assert_image_close, catalog_db, footprints, photo, shifted
+from tests.report_scenes import (
+    assert_image_close,
+    catalog_db,
+    footprints,
+    photo,
+    shifted,
+)
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.plan import Placement
-from traypack.report.actual import figure6, measure_photo, rectify, segment_tray, tray_pose_from_photo
+from traypack.report.actual import (
+    figure6,
+    measure_photo,
+    rectify,
+    segment_tray,
+    tray_pose_from_photo,
+)
 
 GOLD = GOLDEN / "report"
 

@@ -10,7 +10,14 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from tests.report_scenes import DEMO7, catalog_db, footprints, photo, shifted, write_photo_inputs
+from tests.report_scenes import (
+    DEMO7,
+    catalog_db,
+    footprints,
+    photo,
+    shifted,
+    write_photo_inputs,
+)
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.plan import write_plan
 
@@ -75,6 +82,21 @@ def test_report_actual(env, tmp_path: Path) -> None:  # type: ignore[no-untyped-
         assert abs(o["dx_cm"] * 10 - dx) <= 2 and abs(o["dy_cm"] * 10 - dy) <= 2
     assert (out / "figure6.png").is_file()
     assert "average shift" in r.output
+    # two sets (the paper's table 1 has three): one photo per plan, in order
+    img2, _, _ = photo(shifted(plan, {}), fps, seed=5)
+    ph2, _, _ = write_photo_inputs(tmp_path / "in2", img2, intr, calib)
+    write_plan(plan, tmp_path / "set2.json")
+    out2 = tmp_path / "act2"
+    r = run("report", folder / "plan.json", tmp_path / "set2.json", "--db", db, "--actual", ph, "--actual", ph2,
+            "--camera", cam, "--tray", tr, "--out", out2)
+    assert r.exit_code == 0, r.output
+    t1 = json.loads((out2 / "report.json").read_text())["table1"]
+    assert [row["set"] for row in t1] == ["plan", "set2"]
+    assert t1[1]["average_distance_cm"] < 0.1 < t1[0]["average_distance_cm"]
+    assert (out2 / "figure6_plan.png").is_file() and (out2 / "figure6_set2.png").is_file()
+    r = run("report", folder / "plan.json", "--db", db, "--actual", ph, "--actual", ph2, "--camera", cam, "--tray", tr,
+            "--out", tmp_path / "act3")
+    assert r.exit_code == 2 and "one --actual photo per plan" in r.output
 
 
 @pytest.mark.parametrize("case", ["no-plan", "missing-plan", "actual-no-camera", "compare-no-names", "unknown-object",

@@ -11,11 +11,22 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from tests.report_scenes import catalog_db, footprints, photo, shifted, write_photo_inputs
+from tests.report_scenes import (
+    catalog_db,
+    footprints,
+    photo,
+    shifted,
+    write_photo_inputs,
+)
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.pack.validate import check_plan, footprint_cells
 from traypack.plan import Plan, read_plan, write_plan
-from traypack.report.actual import rectify, segment_tray, segmentation_from_mask, tray_pose_from_photo
+from traypack.report.actual import (
+    rectify,
+    segment_tray,
+    segmentation_from_mask,
+    tray_pose_from_photo,
+)
 from traypack.report.feedback import replan
 
 runner = CliRunner()

@@ -8,7 +8,12 @@ import pytest
 from tests.report_scenes import catalog_db, footprints
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.pack.validate import check_plan
-from traypack.report.robustness import perturb, safe_gap, settings_from_plan, wilson_upper
+from traypack.report.robustness import (
+    perturb,
+    safe_gap,
+    settings_from_plan,
+    wilson_upper,
+)
 
 
 @pytest.fixture(scope="module")

@@ -86,6 +86,8 @@ def catalog_objects(catalog: Path, names: list[str]) -> list[tuple[str, np.ndarr
         if n not in rows:
             raise BadInput(f"{n} is not in the shipped catalog {catalog}", "fix data/demo_objects.txt")
         m = cv2.imread(str(catalog / rows[n]["mask_file"]), cv2.IMREAD_GRAYSCALE)
+        if m is None:
+            raise BadInput(f"catalog mask of {n} is unreadable", "restore data/catalog from the repository")
         out.append((n, m > 0, float(rows[n]["height_mm"])))
     return out
 
@@ -156,7 +158,12 @@ def run_demo(out: Path, data: Path = REPO_DATA, robustness_trials: int = 200) ->
     from traypack.frames.overlay import draw_overlay
     from traypack.frames.render import camera_view, render_scene
     from traypack.frames.scenes import synth_camera, target
-    from traypack.report.actual import measure_photo, rectify, segment_tray, tray_pose_from_photo
+    from traypack.report.actual import (
+        measure_photo,
+        rectify,
+        segment_tray,
+        tray_pose_from_photo,
+    )
     from traypack.report.build import Report
     from traypack.report.compare import compare
     from traypack.report.feedback import replan

@@ -224,7 +224,7 @@ def segment_tray(rect: Rectified, settings: SegmentSettings | None = None) -> Se
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disk(rc))
     # fill holes: background not connected to the border
     inv = (1 - m).astype(np.uint8)
-    n_bg, lab_bg = cv2.connectedComponents(np.pad(inv, 1, constant_values=1), connectivity=4)
+    _, lab_bg = cv2.connectedComponents(np.pad(inv, 1, constant_values=1), connectivity=4)
     outer = lab_bg[0, 0]
     m = np.where(lab_bg[1:-1, 1:-1] == outer, m, 1).astype(np.uint8)
     if s.split_frac > 0 and m.any():
@@ -433,7 +433,7 @@ def match(plan: Plan, seg: Segmentation, footprints: Mapping[str, Footprint] | N
     blobs = seg.blobs
     if not cand or not blobs:
         return [], cand, list(blobs)
-    rows, cols = seg.labels.shape
+    cols = seg.labels.shape[1]
     length = cols * seg.res_mm
     big = 1e6
     cost = np.full((len(cand), len(blobs)), big)
@@ -483,7 +483,7 @@ def split_merged(plan: Plan, seg: Segmentation, footprints: Mapping[str, Footpri
     """
     if not seg.blobs:
         return seg, []
-    rows, cols = seg.labels.shape
+    cols = seg.labels.shape[1]
     length = cols * seg.res_mm
     cells = {}
     for p in plan.placed:
@@ -517,7 +517,7 @@ def split_merged(plan: Plan, seg: Segmentation, footprints: Mapping[str, Footpri
                      "(their shifts are approximate)")
     if not changed:
         return seg, []
-    blobs = []
+    blobs: list[Blob] = []
     r = seg.res_mm
     out = np.zeros_like(labels)
     for k in np.unique(labels):
@@ -625,7 +625,7 @@ def figure6(plan: Plan, res: ActualResult, footprints: Mapping[str, Footprint] |
     """
     fps = footprints or {}
     seg = res.segmentation
-    rows, cols = seg.labels.shape
+    cols = seg.labels.shape[1]
     length, width = cols * seg.res_mm, seg.width_mm
     W, H = int(round(length * px_per_mm)), int(round(width * px_per_mm))
     k = px_per_mm

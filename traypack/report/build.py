@@ -73,14 +73,29 @@ class Report:
         self.data["compare"] = comp.to_json()
         self.page.add("Experiment I: default strategy against the paper's methods", H.compare_section(comp.table(), pic))
 
-    def add_actual(self, plan: Plan, res: ActualResult, heading: str = "Experiment II: planned against actual placement") -> None:
-        """Experiment II: table 1 and figure 6."""
+    def add_actual(self, plan: Plan, res: ActualResult, heading: str = "Experiment II: planned against actual placement",
+                   label: str | None = None) -> None:
+        """Experiment II of one set: its table and figure 6 (files ``figure6[_label].png``,
+        ``actual[_label].json``; several sets are summarised by :meth:`add_table1`)."""
         pic = figure6(plan, res, self.footprints)
-        self.files["figure6.png"] = _png(pic)
+        suffix = f"_{safe_label(label)}" if label else ""
+        self.files[f"figure6{suffix}.png"] = _png(pic)
         j = res.to_json()
-        self.files["actual.json"] = (json.dumps(j, indent=2) + "\n").encode()
-        self.data["actual"] = j
+        self.files[f"actual{suffix}.json"] = (json.dumps(j, indent=2) + "\n").encode()
+        if label:
+            self.data.setdefault("actual_sets", {})[label] = j
+        else:
+            self.data["actual"] = j
         self.page.add(heading, H.actual_section(j, pic))
+
+    def add_table1(self, sets: list[tuple[str, ActualResult]]) -> None:
+        """The paper's table 1: average Euclidean shift per set (cm), with matched / not found / extra counts."""
+        rows = [(label, "" if r.average_distance_cm is None else f"{r.average_distance_cm:.2f}", len(r.matched),
+                 len(r.missing), len(r.extra)) for label, r in sets]
+        self.data["table1"] = [{"set": label, "average_distance_cm": r.average_distance_cm, "matched": len(r.matched),
+                                "not_found": len(r.missing), "extra": len(r.extra)} for label, r in sets]
+        self.page.add("Experiment II: table 1 (shift between planned and actual placement per set)",
+                      H.table(("set", "average distance cm", "matched", "not found", "extra"), rows))
 
     def add_robustness(self, label: str, rob: Robustness) -> None:
         """Monte-Carlo robustness of one plan (and the safe-gap search when it was run)."""

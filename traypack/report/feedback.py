@@ -248,7 +248,7 @@ def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint]
         for i in order:
             q = sub.placements[i]
             extra = {**q.extra, "status": "replanned" if q.placed else "unplaced", "why": why_of.get(i, []),
-                     "was": list(was_of[i]) if was_of.get(i) else None}
+                     "was": list(was_of.get(i) or ()) or None}
             if q.placed:
                 assert q.x_mm is not None and q.y_mm is not None and q.yaw_deg is not None
                 new.append(Placement(q.name, step, True, None, q.x_mm, q.y_mm, q.yaw_deg, q.height_mm, q.mask_sha256, extra))

@@ -107,8 +107,9 @@ def plan_section(plan: Plan, picture: np.ndarray | None, name: str = "") -> str:
     rows.append(("timing", timing or "—"))
     st = plan.settings or {}
     hand = st.get("hand")
-    rows.append(("settings", f"strategy {plan.strategy}, order {plan.order}, gap {st.get('gap_mm', '?')} mm, "
-                             f"{st.get('rotations', '?')} yaws, hand {hand.get('name') if isinstance(hand, dict) else 'none'}"))
+    hand_name = hand.get("name") if isinstance(hand, dict) else "none"
+    rows.append(("settings", (f"strategy {plan.strategy}, order {plan.order}, gap {st.get('gap_mm', '?')} mm, "
+                              f"{st.get('rotations', '?')} yaws, hand {hand_name}")))
     out = [f"<h3>{esc(name)}</h3>" if name else ""]
     if picture is not None:
         out.append(img(picture, f"plan {name}"))
@@ -151,9 +152,9 @@ def actual_section(res_json: Mapping[str, Any], picture: np.ndarray | None) -> s
     if avg["distance_cm"] is not None:
         rows.append(("", "average", f"{avg['dx_cm']:+.2f}", f"{avg['dy_cm']:+.2f}", f"{avg['distance_cm']:.2f}", "", ""))
     out = [table(("step", "object", "shift x cm", "shift y cm", "Euclidean cm", "IoU", "notes"), rows, left=(1, 6)),
-           f'<p class="note">Average Euclidean shift: <b>{_f(avg["distance_cm"], 2)} cm</b> over '
-           f'{len(res_json["objects"])} matched objects (the paper\'s table 1 reports 1.65-2.82 cm per set). '
-           f'Centroids measured on the {esc(res_json["object_plane"])} plane.</p>']
+           (f'<p class="note">Average Euclidean shift: <b>{_f(avg["distance_cm"], 2)} cm</b> over '
+            f'{len(res_json["objects"])} matched objects (the paper\'s table 1 reports 1.65-2.82 cm per set). '
+            f'Centroids measured on the {esc(res_json["object_plane"])} plane.</p>')]
     if res_json["not_found"]:
         out.append("<h3>Planned but not found</h3>" + table(("object", "planned at mm", "reason"),
                    [(m["name"], f"({_f(m['planned_mm'][0])}, {_f(m['planned_mm'][1])})", m["reason"]) for m in res_json["not_found"]],

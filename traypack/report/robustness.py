@@ -39,7 +39,7 @@ from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.hand import Hand
 from traypack.pack.tray import Tray
-from traypack.plan import Placement, Plan
+from traypack.plan import Plan
 
 Z95 = 1.6448536269514722  # one-sided 95%
 YAW_DEG_PER_MM = 0.2  # default yaw error per mm of translation error (sigma)
@@ -321,7 +321,7 @@ def safe_gap(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprin
     grid = [base.gap_mm + k * step_mm for k in range(int(np.floor((max_gap_mm - base.gap_mm) / step_mm + 1e-9)) + 1)]
     if not grid:
         grid = [base.gap_mm]
-    t0, p0 = evaluate(grid[0])
+    t0, _ = evaluate(grid[0])
     if good(t0):
         lo_ok = 0
     else:
