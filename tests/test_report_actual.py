@@ -119,3 +119,14 @@ def test_golden_fixed_scene(scene_plan, regen_golden: bool) -> None:  # type: ig
     for k, v in got.items():
         assert v == pytest.approx(want["shifts_mm"][k], abs=0.5), k
     assert_image_close(figure6(plan, res, byn), GOLD / "figure6.png", regen_golden)
+
+
+def test_object_plane_moves_along_the_camera_ray() -> None:
+    """A camera 600 mm straight above tray point (100, 100): a floor point 50 mm off the nadir seen as the top of
+    a 120 mm object lies 50 * (1 - 120/600) = 40 mm off it."""
+    from traypack.frames.transforms import inv_T, look_at
+    from traypack.report.actual import _to_plane
+
+    T_tray_camera = look_at((0.1, 0.1, 0.6), (0.1, 0.1, 0.0), up=(0, 1, 0))
+    x, y = _to_plane(inv_T(T_tray_camera), (150.0, 100.0), 120.0)
+    assert x == pytest.approx(140.0, abs=1e-6) and y == pytest.approx(100.0, abs=1e-6)
