@@ -111,7 +111,7 @@ def collect(
     cfg = CollectConfig(
         mm_per_px=mm_per_px, camera=cam, camera_height_mm=camera_height_mm, aruco_mm=aruco_mm,
         aruco_dict=aruco_dict, resolution_mm=resolution_mm,
-        background_size=bg_img.size if bg_img is not None else None, force=force, replace=replace,
+        background_size=bg_img.size if bg_img is not None else None, background=bg_img, force=force, replace=replace,
         dry_run=dry_run, preview_dir=preview, each_detection=each_detection,
     )
     validate(jobs, cfg, preloaded)  # every cheap check before loading any model

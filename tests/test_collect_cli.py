@@ -95,6 +95,10 @@ def test_collect_dir_registers_true_scale_footprints(collected, ycb) -> None:
             assert img["metadata"]["intrinsics"].endswith("camera.yml") and img["metadata"]["capture_time"]
             stored = db.parent / img["stored_path"]
             assert hashlib.sha256(stored.read_bytes()).hexdigest() == row.source_sha256
+            # so is the background shot the mask was made against
+            bg = m.image(s["background_sha256"])
+            assert bg is not None and bg["metadata"]["role"] == "background"
+            assert hashlib.sha256((db.parent / bg["stored_path"]).read_bytes()).hexdigest() == s["background_sha256"]
             assert row.source_path.endswith(f"{name}.png")
     assert "registered 4 of 4" in res.stdout
 
@@ -190,7 +194,8 @@ def test_several_objects_refused_without_box_and_split_with_boxes(two_fruits, tm
                  "--background", bg, "--db", db)
     assert res.exit_code == 0, res.output
     _, images = db_state(db)
-    assert len(images) == 1 and json.loads(images[0][3])["objects"] == ["apple", "lemon"]
+    photos = [json.loads(i[3]) for i in images if json.loads(i[3]).get("role") != "background"]
+    assert len(images) == 2 and len(photos) == 1 and photos[0]["objects"] == ["apple", "lemon"]
     with MaskDB.open(db) as m:
         assert m.footprint("apple").area_mm2 > 1.2 * m.footprint("lemon").area_mm2
     # --each-detection registers both detections of one prompt under numbered names

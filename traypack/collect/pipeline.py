@@ -48,6 +48,7 @@ class CollectConfig:
         aruco_dict: its OpenCV dictionary name.
         resolution_mm: the DB's canonical resolution, mm per footprint pixel.
         background_size: (width, height) of the background shot, when one is used.
+        background: the background shot itself, kept beside the DB with the images that used it.
         force: register despite refusals (not despite "no detection").
         replace: replace objects of the same name already in the DB.
         dry_run: register nothing, store no image.
@@ -63,6 +64,7 @@ class CollectConfig:
     aruco_dict: str = "DICT_4X4_50"
     resolution_mm: float = 1.0
     background_size: tuple[int, int] | None = None
+    background: SourceImage | None = None
     force: bool = False
     replace: bool = False
     dry_run: bool = False
@@ -294,6 +296,7 @@ def _plan_image(key: str, group: list[Job], img: SourceImage, segmenter: Segment
                         "detection": k, "extra": seg.extra, "forced": reasons,
                         "scale": scale.to_json(), "resolution_mm": cfg.resolution_mm,
                         "outline_height_mm": job.scale_height_mm,
+                        "background_sha256": cfg.background.sha256 if cfg.background is not None else None,
                         **({"wall_excess_mm2": round(smear, 1)} if smear is not None else {}),
                     },
                 }
@@ -315,13 +318,13 @@ def collect(jobs: list[Job], segmenter: Segmenter, cfg: CollectConfig, db_path: 
     if not validated:
         validate(jobs, cfg, preloaded)
     pre = preloaded or {}
-    if cfg.preview_dir is not None:
-        if cfg.preview_dir.exists() and not cfg.preview_dir.is_dir():
-            raise BadInput(f"--preview {cfg.preview_dir} is a file", "pass a folder")
-        cfg.preview_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.preview_dir is not None and cfg.preview_dir.exists() and not cfg.preview_dir.is_dir():
+        raise BadInput(f"--preview {cfg.preview_dir} is a file", "pass a folder")
     db: MaskDB | None = None
     if db_path is not None and (not cfg.dry_run or db_path.exists()):
         db = MaskDB.open(db_path) if cfg.dry_run else MaskDB.create(db_path)
+    if cfg.preview_dir is not None:
+        cfg.preview_dir.mkdir(parents=True, exist_ok=True)
     store = ImageStore(db.path) if db is not None and cfg.keep_images and not cfg.dry_run else None
     outcomes: list[Outcome] = []
     try:
@@ -353,11 +356,16 @@ def _register(db: MaskDB, store: ImageStore | None, key: str, img: SourceImage, 
               cfg: CollectConfig) -> None:
     """Store the image and register its footprints in one transaction; a failure marks every object failed."""
     rel, created = (None, False)
+    bg_rel, bg_created = (None, False)
+    bg = cfg.background
     try:
         if store is not None:
             rel, created = store.put(img.sha256, img.ext, img.data)
+            if bg is not None:
+                bg_rel, bg_created = store.put(bg.sha256, bg.ext, bg.data)
         meta = dict(img.metadata)
         meta.update({
+            "background_sha256": bg.sha256 if bg is not None else None,
             "camera_height_mm": cfg.camera_height_mm,
             "intrinsics": cfg.camera.path if cfg.camera else None,
             "intrinsics_sha256": cfg.camera.sha256 if cfg.camera else None,
@@ -367,12 +375,17 @@ def _register(db: MaskDB, store: ImageStore | None, key: str, img: SourceImage, 
         w, h = img.size
         with db.transaction():
             db.add_image(img.sha256, img.path or key, rel, w, h, meta)
+            if bg is not None:
+                db.add_image(bg.sha256, bg.path, bg_rel, bg.size[0], bg.size[1],
+                             {**bg.metadata, "role": "background", "camera_height_mm": cfg.camera_height_mm})
             for p in planned:
                 assert p.fp is not None
                 db.add(p.fp, replace=cfg.replace)
     except BadInput as exc:
         if store is not None and created and rel is not None:
             store.remove(rel)
+        if store is not None and bg_created and bg_rel is not None:
+            store.remove(bg_rel)
         for p in planned:
             p.outcome.ok = False
             p.outcome.reason = exc.line()
