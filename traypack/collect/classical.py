@@ -160,11 +160,14 @@ class ClassicalSegmenter:
             lab_r = self._lab(np.ascontiguousarray(img[py0:py1, px0:px1]))[ry0 - py0 : ry1 - py0, rx0 - px0 : rx1 - px0]
             score = self._score(lab_r, _crop(self._bg_channels, rx0, ry0, rx1, ry1))
         else:
-            # no background: the textured floor's statistics need the full-size score of the whole image
+            # no background: the textured floor's statistics come from the full-size (blurred) image, taken
+            # at every second pixel; full-size scoring again only inside the ROI
             lab = self._lab(img)
-            score = self._score(lab, self._reference(lab))
-            low, thr = self._threshold(score[::2, ::2], background=False)
-            rx0, ry0, rx1, ry1 = 0, 0, w, h
+            ref = self._reference(lab)
+            score_s = self._score(np.ascontiguousarray(lab[::2, ::2]), ref)
+            low, thr = self._threshold(score_s, background=False)
+            rx0, ry0, rx1, ry1 = self._roi(score_s, thr, (h, w), box, f=2)
+            score = self._score(np.ascontiguousarray(lab[ry0:ry1, rx0:rx1]), ref)
         fg = score > low
         if c.edge_frac > 0:
             # the edge sits where the score has fallen to edge_frac of the nearby object's score, not where
@@ -270,15 +273,14 @@ class ClassicalSegmenter:
         return np.sqrt(score * score + (c.light_weight * c.light_weight) * (dl * dl) + shade * shade).astype(np.float32)
 
     def _roi(self, score_s: np.ndarray, thr: float, shape: tuple[int, int],
-             box: tuple[float, float, float, float] | None) -> tuple[int, int, int, int]:
+             box: tuple[float, float, float, float] | None, f: int = 4) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1): the part of the (H, W) image worth scoring at full resolution.
 
-        From the 1/4-size score ``score_s``: the bounding box of everything above the threshold in blobs
+        From the 1/f-size score ``score_s``: the bounding box of everything above the threshold in blobs
         of at least a quarter of the minimum object area, plus a margin; the whole image when that is most
         of it.
         """
         h, w = shape
-        f = 4
         sub = cv2.morphologyEx((score_s > thr).astype(np.uint8), cv2.MORPH_OPEN, _disk(1))
         n, _, stats, _ = cv2.connectedComponentsWithStats(sub, connectivity=8)
         min_area = max(2, int(self.config.min_area_frac * h * w / (f * f) / 4))
