@@ -250,6 +250,7 @@ def run_demo(out: Path, data: Path = REPO_DATA, robustness_trials: int = 200) ->
                                              "max": float(np.max(errs)) if errs else None,
                                              "matched": len(actual.matched), "placed": len(plan.placed)}
     res.figures["exp2_average_shift_cm"] = actual.average_distance_cm
+    res.figures["simulated_average_shift_cm"] = float(np.mean([np.hypot(*v) for v in truth.values()]) / 10)
     sigma = max(1.0, (actual.average_distance_cm or 0.0) * 10 / np.sqrt(np.pi / 2))
     rob = perturb(plan, fps, sigma, robustness_trials)
     rob.gap = safe_gap(plan, fps, sigma, robustness_trials)
@@ -286,6 +287,13 @@ def run_demo(out: Path, data: Path = REPO_DATA, robustness_trials: int = 200) ->
         rep.add_plan(label, p)
     rep.add_poses(poses, cv2.cvtColor(overlay, cv2.COLOR_BGR2RGB))
     rep.add_actual(plan, actual, "Experiment II: planned against actual placement (tray/photo.png)")
+    e2 = res.figures["exp2_recovery_error_mm"]
+    if isinstance(e2, dict) and e2.get("mean") is not None:
+        rep.add_html("Experiment II against the simulated truth",
+                     f"<p>The demo's simulated robot shifted the objects by {res.figures['simulated_average_shift_cm']:.2f} cm "
+                     f"on average (N(0, {SHIFT_SIGMA_MM:g} mm) per axis, redrawn smaller where objects would touch); "
+                     f"the photo measured {res.figures['exp2_average_shift_cm']:.2f} cm. Measured minus simulated "
+                     f"shift: mean {e2['mean']:.2f} mm, max {e2['max']:.2f} mm over {e2['matched']} objects.</p>")
     rep.add_robustness(f"default plan at the measured error (sigma {sigma:.1f} mm)", rob)
     rep.add_replan(rp)
     res.report = out / "report" / "report.html"

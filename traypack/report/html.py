@@ -175,8 +175,8 @@ def actual_section(res_json: Mapping[str, Any], picture: np.ndarray | None) -> s
 def robustness_section(rob_json: Mapping[str, Any]) -> str:
     """Monte-Carlo robustness: per-object and plan probabilities, and the safe-gap search."""
     r = rob_json
-    head = (f'<p>Placement error: translation N(0, {r["sigma_mm"]:g} mm) along x and y (mean Euclidean shift '
-            f'{r["mean_shift_mm"]:.1f} mm), yaw N(0, {r["yaw_sigma_deg"]:g}°), {r["trials"]} trials (seed {r["seed"]}). '
+    head = (f'<p>Placement error: translation N(0, {r["sigma_mm"]:.2f} mm) along x and y (mean Euclidean shift '
+            f'{r["mean_shift_mm"]:.1f} mm), yaw N(0, {r["yaw_sigma_deg"]:.2f}°), {r["trials"]} trials (seed {r["seed"]}). '
             f'P(some objects collide) = <b>{100 * r["p_collision"]:.1f}%</b>, P(some object overhangs the usable floor) = '
             f'<b>{100 * r["p_overhang"]:.1f}%</b>, P(either) = <b>{100 * r["p_fail"]:.1f}%</b> '
             f'(95% upper bound {100 * r["p_fail_upper95"]:.1f}%).</p>')
