@@ -16,7 +16,7 @@ from tests.report_scenes import (
     shifted,
 )
 from traypack.pack import PackSettings, Tray, plan_objects
-from traypack.plan import Placement
+from traypack.plan import Placement, read_plan, write_plan
 from traypack.report.actual import (
     figure6,
     measure_photo,
@@ -29,12 +29,16 @@ GOLD = GOLDEN / "report"
 
 
 @pytest.fixture(scope="module")
-def scene_plan(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
-    """The 7 demo objects planned with room around them (20 mm gap, 12 mm wall margin), so that shifts of a
-    few mm keep them apart and on the tray."""
+def scene_plan(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    """The 7 demo objects laid out with room around them (planned once with a 20 mm gap and a 12 mm wall margin,
+    so that shifts of a few mm keep them apart and on the tray), stored as a fixed input under
+    tests/golden/report/ so these tests do not move when the planner changes (rewritten with --regen-golden)."""
     db = catalog_db(tmp_path_factory.mktemp("cat"))
     fps = footprints(db)
-    plan = plan_objects(fps, Tray(margin_mm=12.0), PackSettings(gap_mm=20.0, hand=None))
+    path = GOLD / "scene_plan.json"
+    if request.config.getoption("--regen-golden") or not path.exists():
+        write_plan(plan_objects(fps, Tray(margin_mm=12.0), PackSettings(gap_mm=20.0, hand=None)), path)
+    plan = read_plan(path)
     assert plan.metrics["placed"] == 7
     return plan, fps
 
