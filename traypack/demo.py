@@ -6,7 +6,7 @@
 2. *Collect*: the classical segmenter registers each photo's footprint, at true scale, into a fresh DB.
 3. *Pack*: the default strategy and the paper's first-fit and fixed-slots plan the list (experiment I).
 4. *Tray photo*: the default plan as a robot would leave it (each object shifted by a simulated placement
-   error), photographed with the tray's ArUco marker (:func:`traypack.frames.render.render_scene`).
+   error), photographed with the tray's four ArUco markers (:func:`traypack.frames.render.render_scene`).
 5. *Localize*: the marker gives the tray pose; every planned object gets its robot pose (camera frame here).
 6. *Report*: experiment I, the plans, the poses with the overlay, experiment II (shifts measured from the
    photo against the simulated truth), robustness at the measured error with the safe gap, and the feedback
@@ -218,8 +218,8 @@ def run_demo(out: Path, data: Path = REPO_DATA, robustness_trials: int = 200) ->
 
     # 4. the tray after the robot: shifted placements, photographed with the marker
     t2 = time.perf_counter()
-    calib, intr = target(1), synth_camera()
-    view = camera_view((tray.length_mm / 2000, tray.width_mm / 2000 - 0.03, 0.0), 0.65, 12.0, 15.0)
+    calib, intr = target(4), synth_camera()  # a 100 mm marker outside each corner of the tray
+    view = camera_view((tray.length_mm / 2000, tray.width_mm / 2000, 0.0), 0.7, 12.0, 15.0)
     actual_layout, truth = shifted_layout(plan, fps, tray, SHIFT_SIGMA_MM, seed=11)
     scene = render_scene(calib, intr, view, actual_layout, fps_list, blur_sigma_px=0.6, noise_sigma=2.0, seed=5)
     tray_dir = out / "tray"
@@ -253,7 +253,7 @@ def run_demo(out: Path, data: Path = REPO_DATA, robustness_trials: int = 200) ->
     res.figures["simulated_average_shift_cm"] = float(np.mean([np.hypot(*v) for v in truth.values()]) / 10)
     sigma = max(1.0, (actual.average_distance_cm or 0.0) * 10 / np.sqrt(np.pi / 2))
     rob = perturb(plan, fps, sigma, robustness_trials)
-    rob.gap = safe_gap(plan, fps, sigma, robustness_trials)
+    rob.gap = safe_gap(plan, fps, sigma, robustness_trials, max_gap_mm=20.0)
     res.timing_s["robustness"] = time.perf_counter() - t4
     # feedback: a photo midway: three objects placed, the second knocked 20 mm towards the nearest object
     # still to come (so that object's planned position is taken)
