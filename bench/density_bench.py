@@ -1,0 +1,300 @@
+"""Density benchmarks of the density issue: the native engine (constructive + anytime optimiser) and sparrow
+(spyrrow) on the same inputs in one run, printed side by side.
+
+    python bench/density_bench.py                       # 1. seven objects, 2. budget curve, 3. capacity
+    python bench/density_bench.py --draws 50            # capacity over 50 draws (default 50)
+    python bench/density_bench.py --only esicup --seconds 60   # 4. ESICUP instances, 60 s each (long)
+
+1. The 7 YCB objects of the foundation issue (../shared/ycb/masks), 370x290 tray, gap 2 mm (the default) and
+   0 mm: used length (mm) of the default engine with a 1 s budget and of sparrow with 5 s, ``--hand none``;
+   then with the HSR hand model (the cost of the clearance = with hand - without). sparrow cannot model the
+   hand: its finger conflicts are counted.
+2. Budget curve on the same 7 objects (--hand none): used length after 0 (constructive), 0.1, 0.3, 1, 3 s.
+3. Capacity: draw d (d = 0..draws-1) is 40 objects drawn with replacement from the 29 footprints by
+   ``numpy.random.default_rng(1000 + d).integers(29, size=40)`` (names sorted); an engine's capacity is the
+   largest n such that its plan of the first n objects places all n (n = 1, 2, ... until the first failure),
+   on 370x290, gap 2 mm, ``--hand none`` for every engine (sparrow cannot model the hand). Engines: default
+   (constructive, then the 1 s optimiser whenever the constructive plan leaves one out: the optimiser never
+   places fewer), first-fit, fixed-slots, sparrow (1 s, searched around the default's capacity).
+4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / ROWS`` units per cell
+   (ROWS = 200 by default) and each polygon's mask covering every pixel the polygon touches (conservative);
+   density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
+   sparrow's published median (README there).
+Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+import argparse
+import json
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from traypack.db import MaskDB, import_folder  # noqa: E402
+from traypack.footprint import Footprint  # noqa: E402
+from traypack.pack import HSR, PackSettings, Tray, plan_objects  # noqa: E402
+from traypack.pack.optimise import optimise  # noqa: E402
+from traypack.pack.validate import check_plan  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
+         "006_mustard_bottle", "025_mug", "003_cracker_box"]
+PUBLISHED = {"albano": 89.53, "dagli": 89.31, "fu": 92.39, "jakobs1": 89.08, "jakobs2": 84.73, "mao": 86.03,
+             "marques": 90.97, "shirts": 89.73, "swim": 78.30, "trousers": 91.73}
+
+
+def have_sparrow() -> bool:
+    try:
+        import spyrrow  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def load_all() -> dict[str, Footprint]:
+    masks = SHARED / "ycb" / "masks"
+    if not masks.is_dir():
+        sys.exit(f"skip: {masks} is absent (the benchmark reads the real YCB footprints from ../shared)")
+    tmp = Path(tempfile.mkdtemp()) / "ycb.sqlite"
+    with MaskDB.create(tmp) as db:
+        import_folder(db, masks)
+        names = db.names()
+        if names is None:
+            raise SystemExit("mask DB has no list()")
+        return {n: fp for n, fp in zip(names, db.footprints(names))}
+
+
+def checked(plan, fps, tray, hand, gap) -> str:
+    v = check_plan(plan, fps, tray, hand=hand, gap_mm=gap)
+    return "ok" if v.ok else f"INVALID ({v.problems[0]})"
+
+
+def used(plan) -> str:
+    m = plan.metrics
+    s = f"{m['used_length_mm']:.0f}"
+    return s if m["placed"] == m["requested"] else s + f" ({m['placed']}/{m['requested']})"
+
+
+def seven(all_fps: dict[str, Footprint], sparrow: bool) -> None:
+    fps = [all_fps[n] for n in SEVEN]
+    tray = Tray()
+    area = sum(f.area_mm2 for f in fps) / tray.width_mm
+    print(f"1. seven YCB objects, 370x290 tray, used length along x (mm); area lower bound {area:.0f} mm")
+    print(f"   {'engine':28s} {'gap':>4s} {'hand':>5s} {'used':>10s} {'time s':>7s}  check / notes")
+    res: dict[tuple[str, float, str], float] = {}
+    for gap in (2.0, 0.0):
+        for hand, hname in ((None, "none"), (HSR, "hsr")):
+            s = PackSettings(hand=hand, gap_mm=gap)
+            t = time.perf_counter()
+            p0 = plan_objects(fps, tray, s)
+            t0 = time.perf_counter() - t
+            t = time.perf_counter()
+            p1 = optimise(fps, tray, s, time_budget_s=1.0, seed=0)
+            t1 = time.perf_counter() - t
+            res[("constructive", gap, hname)] = p0.metrics["used_length_mm"]
+            res[("default", gap, hname)] = p1.metrics["used_length_mm"]
+            print(f"   {'constructive (budget 0)':28s} {gap:4.0f} {hname:>5s} {used(p0):>10s} {t0:7.2f}  {checked(p0, fps, tray, hand, gap)}")
+            print(f"   {'default, 1 s budget':28s} {gap:4.0f} {hname:>5s} {used(p1):>10s} {t1:7.2f}  "
+                  f"{checked(p1, fps, tray, hand, gap)}; {p1.settings['optimiser']['moves']} moves, "
+                  f"stopped by {p1.settings['optimiser']['stopped_by']}")
+            if sparrow:
+                from traypack.pack.sparrow import plan_sparrow
+
+                t = time.perf_counter()
+                ps = plan_sparrow(fps, tray, s, time_budget_s=5, seed=0)
+                ts = time.perf_counter() - t
+                res[("sparrow", gap, hname)] = ps.metrics["used_length_mm"]
+                note = checked(ps, fps, tray, None, gap)
+                if hand is not None:
+                    note += f"; finger conflicts at {ps.metrics['finger_conflicts']} of 7 steps (not modelled)"
+                print(f"   {'sparrow, 5 s':28s} {gap:4.0f} {hname:>5s} {used(ps):>10s} {ts:7.2f}  {note} "
+                      f"(strip {ps.metrics['sparrow_strip_length_mm']:.1f} mm)")
+    for gap in (2.0, 0.0):
+        a, b = res[("default", gap, "none")], res[("default", gap, "hsr")]
+        print(f"   cost of the HSR finger clearance (default, gap {gap:.0f}): {b - a:+.0f} mm ({b:.0f} vs {a:.0f})")
+    print("   target: default (1 s, --hand none) <= 179 mm (sparrow's 5 s figure in the issue)")
+
+
+def curve(all_fps: dict[str, Footprint], budgets: list[float]) -> None:
+    fps = [all_fps[n] for n in SEVEN]
+    tray = Tray()
+    print("2. budget vs quality, seven objects, --hand none, gap 2 mm, seeds 0-2 (used length mm; search wall s)")
+    for b in budgets:
+        vals, ts = [], []
+        for seed in (0, 1, 2):
+            t = time.perf_counter()
+            p = optimise(fps, tray, PackSettings(hand=None), time_budget_s=b, seed=seed)
+            ts.append(time.perf_counter() - t)
+            vals.append(p.metrics["used_length_mm"])
+        print(f"   budget {b:4.1f} s: used {', '.join(f'{v:.0f}' for v in vals)} (mean {statistics.mean(vals):.1f}); "
+              f"wall {statistics.mean(ts):.2f} s per plan incl. the constructive start")
+
+
+def capacity(all_fps: dict[str, Footprint], draws: int, sparrow: bool) -> None:
+    names = sorted(all_fps)
+    tray = Tray()
+    s = PackSettings(hand=None)
+    print(f"3. capacity: objects placed on 370x290 (--hand none, gap 2 mm) before the next does not fit; {draws} draws")
+    caps: dict[str, list[int]] = {"default (1 s)": [], "first-fit": [], "fixed-slots": [], "sparrow (1 s)": []}
+    invalid = 0
+    t_start = time.perf_counter()
+    for d in range(draws):
+        seq = [all_fps[names[i]] for i in np.random.default_rng(1000 + d).integers(len(names), size=40)]
+        # default: constructive while it places all, then the optimiser (never fewer) until it fails too
+        n = 0
+        use_opt = False
+        while n < len(seq):
+            sub = seq[: n + 1]
+            p = optimise(sub, tray, s, 1.0, seed=0) if use_opt else plan_objects(sub, tray, s)
+            if p.metrics["placed"] < len(sub):
+                if use_opt:
+                    break
+                use_opt = True
+                continue
+            if not check_plan(p, sub, tray, gap_mm=2.0).ok:
+                invalid += 1
+            n += 1
+        caps["default (1 s)"].append(n)
+        for strat in ("first-fit", "fixed-slots"):
+            m = 0
+            while m < len(seq) and plan_objects(seq[: m + 1], tray, PackSettings(strategy=strat, hand=None)).metrics["placed"] == m + 1:
+                m += 1
+            caps[strat].append(m)
+        if sparrow:
+            from traypack.pack.sparrow import plan_sparrow
+
+            def fits(k: int) -> bool:
+                p = plan_sparrow(seq[:k], tray, s, time_budget_s=1, seed=0)
+                return p.metrics["placed"] == k
+
+            k = max(1, n)
+            if fits(k):
+                while k < len(seq) and fits(k + 1):
+                    k += 1
+            else:
+                k -= 1
+                while k > 0 and not fits(k):
+                    k -= 1
+            caps["sparrow (1 s)"].append(k)
+        if d % 10 == 9:
+            print(f"   ... {d + 1} draws, {time.perf_counter() - t_start:.0f} s", flush=True)
+    best = max(statistics.mean(v) for v in caps.values() if v)
+    for name, v in caps.items():
+        if v:
+            print(f"   {name:16s} mean placed {statistics.mean(v):6.2f} (min {min(v)}, max {max(v)}); "
+                  f"{100 * statistics.mean(v) / best:5.1f}% of the best")
+    print(f"   default plans failing check_plan: {invalid}; target: default within 5% of the best")
+
+
+def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, float, int, float]:
+    """Footprints of one ESICUP instance: (footprints with demand copies, strip height, cell size, rotations,
+    total polygon area). Each mask pixel (mask_px = cell) is set when the polygon touches it (4x supersampled
+    any-fill), so the mask covers the polygon."""
+    d = json.loads(path.read_text())
+    h = float(d["strip_height"])
+    res = h / rows
+    fps: list[Footprint] = []
+    total = 0.0
+    rots = 1
+    for it in d["items"]:
+        poly = np.asarray(it["shape"]["data"], dtype=np.float64)
+        area = 0.5 * abs(float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])))
+        ori = it.get("allowed_orientations")
+        if ori is None:
+            rots = max(rots, 24)
+        else:
+            rots = max(rots, len(ori))
+        lo = poly.min(axis=0)
+        k = 4
+        q = (poly - lo) / res * k
+        wpx = int(math.ceil(q[:, 0].max() / k)) + 3
+        hpx = int(math.ceil(q[:, 1].max() / k)) + 3
+        up = np.zeros((hpx * k, wpx * k), np.uint8)
+        pts = np.stack([q[:, 0] + k, (hpx * k - k) - q[:, 1]], 1)  # y up -> rows down, 1 px border
+        cv2.fillPoly(up, [np.round(pts * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+        up = cv2.dilate(up, np.ones((3, 3), np.uint8))
+        mask = up.reshape(hpx, k, wpx, k).max(axis=(1, 3)) > 0
+        fp = Footprint(f"{path.stem}_{it['id']}", mask, res, 1.0)
+        for _ in range(int(it["demand"])):
+            fps.append(fp)
+            total += area
+    return fps, h, res, rots, total
+
+
+def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
+    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, one thread")
+    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'sparrow here %':>15s} {'published median':>17s}")
+    diffs = []
+    for name in names:
+        path = SHARED / "esicup" / f"{name}.json"
+        fps, h, res, rots, total = esicup_footprints(path, rows)
+        est = total / h
+        length = max(est / 0.45, max(max(f.shape_px) * res for f in fps) * 1.2)
+        tray = Tray(length, h, res)
+        s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area")
+        t = time.perf_counter()
+        p = optimise(fps, tray, s, time_budget_s=seconds, seed=0, wall_cap_s=seconds * 1.5 + 60)
+        tn = time.perf_counter() - t
+        ok = check_plan(p, fps, tray).ok
+        dens = 100 * total / (p.metrics["used_length_mm"] * h) if p.metrics["placed"] == len(fps) else float("nan")
+        sp = float("nan")
+        if sparrow:
+            import spyrrow
+
+            d = json.loads(path.read_text())
+            items = [spyrrow.Item(str(it["id"]), [tuple(map(float, xy)) for xy in it["shape"]["data"][:-1]],
+                                  demand=int(it["demand"]), allowed_orientations=it.get("allowed_orientations"))
+                     for it in d["items"]]
+            inst = spyrrow.StripPackingInstance(name, h, items)
+            sol = inst.solve(spyrrow.StripPackingConfig(early_termination=False, total_computation_time=int(seconds),
+                                                        num_workers=1, seed=0))
+            sp = 100 * sol.density
+        pub = PUBLISHED[name]
+        diffs.append(pub - dens)
+        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {sp:15.2f} {pub:17.2f}  "
+              f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, {tn:.0f} s, "
+              f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
+    good = [x for x in diffs if not math.isnan(x)]
+    if good:
+        print(f"   mean gap to sparrow's published median: {statistics.mean(good):.2f} points over {len(good)} "
+              f"instances (target: within 5)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", choices=["seven", "curve", "capacity", "esicup"], action="append",
+                    help="run only these parts (repeatable); default: seven, curve, capacity")
+    ap.add_argument("--draws", type=int, default=50, help="capacity draws (seeds 1000..1000+draws-1)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
+    ap.add_argument("--rows", type=int, default=200, help="ESICUP raster cells across the strip")
+    ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    parts = args.only or ["seven", "curve", "capacity"]
+    sparrow = have_sparrow()
+    if not sparrow:
+        print("note: spyrrow is not installed (pip install 'traypack[sparrow]'): sparrow columns are skipped")
+    all_fps = load_all() if set(parts) - {"esicup"} else {}
+    if "seven" in parts:
+        seven(all_fps, sparrow)
+    if "curve" in parts:
+        curve(all_fps, [0.0, 0.1, 0.3, 1.0, 3.0])
+    if "capacity" in parts:
+        capacity(all_fps, args.draws, sparrow)
+    if "esicup" in parts:
+        esicup(args.seconds, args.rows, sparrow, args.instances.split(","))
+
+
+if __name__ == "__main__":
+    main()
