@@ -96,3 +96,34 @@ def test_bad_budget_is_bad_input() -> None:
 
     with pytest.raises(BadInput, match="time-budget"):
         optimise([Footprint("b", rect_mask(10, 10), 1.0, 1.0)], Tray(), PackSettings(), time_budget_s=-1)
+
+
+def test_cli_options(tmp_path) -> None:
+    """--time-budget/--seed/--engine: deterministic per seed, 0 = constructive, bad values are one-line errors."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from traypack.plan import read_plan
+
+    db = tmp_path / "m.sqlite"
+    with MaskDB.create(db) as d:
+        for i in range(4):
+            d.add(Footprint(f"b{i}", rect_mask(40 + 9 * i, 30 + 4 * i), 1.0, 10.0 + i))
+    names = [f"b{i}" for i in range(4)]
+    runner = CliRunner()
+
+    def pack(*extra: str, out: str = "p.json"):
+        return runner.invoke(app, ["pack", "--db", str(db), *names, "--tray", "160x100", "--out", str(tmp_path / out), *extra])
+
+    assert pack("--time-budget", "0.2", "--seed", "5", out="a.json").exit_code in (0, 1)
+    assert pack("--time-budget", "0.2", "--seed", "5", out="b.json").exit_code in (0, 1)
+    a, b = read_plan(tmp_path / "a.json"), read_plan(tmp_path / "b.json")
+    assert [(p.x_mm, p.y_mm, p.yaw_deg) for p in a.placements] == [(p.x_mm, p.y_mm, p.yaw_deg) for p in b.placements]
+    assert a.settings["optimiser"]["seed"] == 5
+    assert pack("--time-budget", "0", out="c.json").exit_code in (0, 1)
+    assert "optimiser" not in read_plan(tmp_path / "c.json").settings
+    for args, needle in ((["--time-budget", "-1"], "time-budget"), (["--engine", "magic"], "unknown engine")):
+        r = pack(*args, out="bad.json")
+        lines = [ln for ln in r.output.strip().splitlines() if ln]
+        assert r.exit_code == 2 and len(lines) == 1 and needle in lines[0], r.output
+        assert not (tmp_path / "bad.json").exists()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import cv2
 import numpy as np
 import pytest
@@ -13,9 +15,11 @@ from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray
 from traypack.pack.validate import check_plan
 
-spyrrow = pytest.importorskip("spyrrow", reason="spyrrow is not installed: pip install 'traypack[sparrow]'")
+from traypack.pack.sparrow import plan_sparrow, polygonise
 
-from traypack.pack.sparrow import plan_sparrow, polygonise  # noqa: E402
+
+needs_spyrrow = pytest.mark.skipif(importlib.util.find_spec("spyrrow") is None,
+                                   reason="spyrrow is not installed: pip install 'traypack[sparrow]'")
 
 
 def _l_shape() -> np.ndarray:
@@ -37,6 +41,7 @@ def test_polygon_contains_every_mask_pixel(mask: np.ndarray, s: float) -> None:
                 assert cv2.pointPolygonTest(poly, (float(x), float(y)), True) > 0
 
 
+@needs_spyrrow
 def test_sparrow_plans_pass_the_raster_check() -> None:
     fps = [Footprint("box", rect_mask(60, 40), 1.0, 30.0), Footprint("disc", disc_mask(45), 1.0, 10.0),
            Footprint("L", _l_shape(), 1.0, 20.0), Footprint("small", rect_mask(25, 20), 1.0, 40.0)]
@@ -50,6 +55,7 @@ def test_sparrow_plans_pass_the_raster_check() -> None:
     assert [p.height_mm for p in plan.placed] == sorted(p.height_mm for p in plan.placed)
 
 
+@needs_spyrrow
 def test_sparrow_on_the_seven_ycb_objects(ycb_db) -> None:
     with MaskDB.open(ycb_db) as db:
         fps = db.footprints(SEVEN)
@@ -58,6 +64,7 @@ def test_sparrow_on_the_seven_ycb_objects(ycb_db) -> None:
     assert check_plan(plan, fps, Tray(), gap_mm=2.0).ok
 
 
+@needs_spyrrow
 def test_sparrow_refuses_a_preoccupied_tray() -> None:
     from traypack.errors import BadInput
 
@@ -65,3 +72,35 @@ def test_sparrow_refuses_a_preoccupied_tray() -> None:
     occ[:10, :10] = True
     with pytest.raises(BadInput, match="pre-occupied"):
         plan_sparrow([Footprint("b", rect_mask(10, 10), 1.0, 1.0)], Tray(occupied=occ), PackSettings())
+
+
+def test_missing_spyrrow_is_bad_input(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without the optional package: one line telling how to install it (spyrrow's import made to fail)."""
+    import sys
+
+    from traypack.errors import BadInput
+
+    monkeypatch.setitem(sys.modules, "spyrrow", None)
+    with pytest.raises(BadInput, match=r"pip install 'traypack\[sparrow\]'"):
+        plan_sparrow([Footprint("b", rect_mask(10, 10), 1.0, 1.0)], Tray(), PackSettings())
+
+
+@needs_spyrrow
+def test_cli_engine_sparrow(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from traypack.plan import read_plan
+
+    db = tmp_path / "m.sqlite"
+    fps = [Footprint("box", rect_mask(60, 40), 1.0, 30.0), Footprint("disc", disc_mask(45), 1.0, 10.0)]
+    with MaskDB.create(db) as d:
+        for fp in fps:
+            d.add(fp)
+    out = tmp_path / "p.json"
+    r = CliRunner().invoke(app, ["pack", "--db", str(db), "box", "disc", "--engine", "sparrow", "--time-budget", "1",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    plan = read_plan(out)
+    assert plan.strategy == "sparrow" and plan.metrics["placed"] == 2
+    assert check_plan(plan, fps, Tray(), gap_mm=2.0).ok
