@@ -61,7 +61,8 @@ class DemoResult:
 
 
 def prepare_out(out: Path) -> None:
-    """Create ``out``; an existing folder is reused only if an earlier demo made it (marker file)."""
+    """Create ``out`` (and its parents: ``make demo`` writes out/demo on a fresh clone); an existing folder is
+    reused only if an earlier demo made it (marker file)."""
     if out.exists():
         if not out.is_dir():
             raise BadInput(f"{out} exists and is not a folder", "pass a new folder with --out")
@@ -69,9 +70,7 @@ def prepare_out(out: Path) -> None:
             raise BadInput(f"{out} is not empty and was not made by `traypack demo`", "pass a new or empty folder with --out")
         for p in out.iterdir():
             shutil.rmtree(p) if p.is_dir() else p.unlink()
-    elif not out.parent.exists():
-        raise BadInput(f"folder {out.parent} does not exist", "create it or pass another --out")
-    out.mkdir(exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     (out / MARKER).write_text("made by traypack demo; the next demo run may empty this folder\n")
 
 
