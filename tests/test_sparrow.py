@@ -13,10 +13,8 @@ from tests.test_planner import SEVEN
 from traypack.db import MaskDB
 from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray
-from traypack.pack.validate import check_plan
-
 from traypack.pack.sparrow import plan_sparrow, polygonise
-
+from traypack.pack.validate import check_plan
 
 needs_spyrrow = pytest.mark.skipif(importlib.util.find_spec("spyrrow") is None,
                                    reason="spyrrow is not installed: pip install 'traypack[sparrow]'")

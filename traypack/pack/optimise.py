@@ -49,10 +49,18 @@ from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.freespace import largest_free_rect
-from traypack.pack.hand import Hand
 from traypack.pack.planner import (
-    EnginePool, ObjectKernels, PackSettings, build_kernels, compute_metrics, construct, construction_orders, execution_order,
-    layout_key, pad_for, plan_objects,
+    EnginePool,
+    ObjectKernels,
+    PackSettings,
+    build_kernels,
+    compute_metrics,
+    construct,
+    construction_orders,
+    execution_order,
+    layout_key,
+    pad_for,
+    plan_objects,
 )
 from traypack.pack.raster import Kernel, _rot, sample_footprint, subsamples, yaws
 from traypack.pack.strategies import Compact
@@ -120,9 +128,9 @@ def rasterise_offset(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, f
     sub = (np.arange(kw * f) + 0.5) / f
     col_mm = ((sub - cx) * res)[None, :]
     row_mm = (-((np.arange(kh * f) + 0.5) / f - cy) * res)[:, None]
-    core = sample_footprint(fp, yaw_deg, res / f, col_mm, row_mm)
+    core: np.ndarray = sample_footprint(fp, yaw_deg, res / f, col_mm, row_mm)
     if f > 1:
-        core = core.reshape(kh, f, kw, f).any(axis=(1, 3))
+        core = np.asarray(core.reshape(kh, f, kw, f).any(axis=(1, 3)))
     if not core.any():
         core[min(kh - 1, int(cy)), min(kw - 1, int(cx))] = True
     if gap_px > 0:
@@ -155,7 +163,7 @@ class _Search:
         self.rng = rng
         self.pad = full.pad
         p = self.pad
-        rows, cols = tray.shape
+        cols = tray.shape[1]
         right = _right(start, p)
         m_px = int(math.ceil(tray.margin_mm / tray.mm_per_px - 1e-9))
         complete = all(v is not None for o, v in zip(objs, start) if o.reason is None and o.kernels)
@@ -271,13 +279,13 @@ class _Search:
             contact = corr[f.r_off : f.r_off + nr, f.c_off : f.c_off + nc]
             n_ring = max(1.0, float(np.count_nonzero(
                 cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core)))
-            c0 = np.arange(nc) + f.c_off
-            r0 = np.arange(nr) + f.r_off
-            right = c0 + k.bbox[1]
-            new_len = np.maximum(right, used_hi)
-            col_term = (new_len - best_len) * 0.05 + 1e-4 * (c0 + k.bbox[0])
-            col_term = np.where((right <= limit) & (new_len <= best_len + tol), col_term, np.inf)
-            score = col_term[None, :] - contact / n_ring - 1e-7 * (r0 + k.bbox[3])[:, None]
+            c0s = np.arange(nc) + f.c_off
+            r0s = np.arange(nr) + f.r_off
+            right_s = c0s + k.bbox[1]
+            new_len = np.maximum(right_s, used_hi)
+            col_term = (new_len - best_len) * 0.05 + 1e-4 * (c0s + k.bbox[0])
+            col_term = np.where((right_s <= limit) & (new_len <= best_len + tol), col_term, np.inf)
+            score = col_term[None, :] - contact / n_ring - 1e-7 * (r0s + k.bbox[3])[:, None]
             score = np.where(f.ok, score, np.inf)
             j = int(np.argmin(score))
             rr, cc = divmod(j, nc)
@@ -285,7 +293,7 @@ class _Search:
             if not np.isfinite(s):
                 continue
             if best is None or s < best[0]:
-                best = (s, k, int(r0[rr]), int(c0[cc]))
+                best = (s, k, int(r0s[rr]), int(c0s[cc]))
         if best is None:
             return None
         return best[1], best[2], best[3]
@@ -374,8 +382,8 @@ class _Separator:
         """Object ``i``'s least weighted-overlap position under ``limit`` (padded column, exclusive)."""
         eng = self.eng
         gs = eng.grid_shape
-        ge = self.base * BIG
-        gl = np.zeros(gs, dtype=np.float32)
+        ge: np.ndarray = (self.base * BIG).astype(np.float32)
+        gl: np.ndarray = np.zeros(gs, dtype=np.float32)
         for j in self.placeable:
             if j == i:
                 continue
@@ -383,9 +391,11 @@ class _Separator:
             kh, kw = k.shape
             w = self.w.get((min(i, j), max(i, j)), 1.0)
             if self.rank[j] < self.rank[i]:
-                ge[r0 : r0 + kh, c0 : c0 + kw] += w * k.core
+                win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+                ge[win] = ge[win] + np.float32(w) * k.core
             else:
-                gl[r0 : r0 + kh, c0 : c0 + kw] += w * k.hit
+                win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+                gl[win] = gl[win] + np.float32(w) * k.hit
         se = _spec(ge, eng.dft_shape)
         sl = _spec(gl, eng.dft_shape)
         self.s.work += 2 * self.s.cell_cost
@@ -403,7 +413,7 @@ class _Separator:
             c_hi = min(c_hi, limit - k.bbox[1] + 1)
             if c_hi <= c_lo:
                 continue
-            prod = cv2.mulSpectrums(se, self.spec(k, "hit"), 0, conjB=True)
+            prod: np.ndarray = cv2.mulSpectrums(se, self.spec(k, "hit"), 0, conjB=True).astype(np.float32, copy=False)
             prod += cv2.mulSpectrums(sl, self.spec(k, "core"), 0, conjB=True)
             if self.walls_spec is not None:
                 prod += BIG * cv2.mulSpectrums(self.walls_spec, self.spec(k, "core"), 0, conjB=True)
@@ -720,8 +730,8 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
 
     plan = layout_to_plan(footprints, tray, settings, objs, order, full, best, timing, info(stats))
     if best is not start:
-        v = check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm)
-        if not v.ok:  # never expected: the exact test passed; fall back to the constructive start
+        validity = check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm)
+        if not validity.ok:  # never expected: the exact test passed; fall back to the constructive start
             stats.rejected_by_check += 1
             stats.improvements = 0
             plan = layout_to_plan(footprints, tray, settings, objs, order, full, start, timing, info(stats))
