@@ -126,10 +126,17 @@ def test_coins_real_photo_finds_coins() -> None:
     res = ClassicalSegmenter().segment(rgb, "coin")
     assert res, "no coin found"
     # every result is coin-sized: coins in this photo are roughly 35-70 px across
+    assert len(res) >= 6, "expected several of the 24 coins"
     for r in res:
         x0, y0, x1, y1 = r.box
         assert 20 <= x1 - x0 <= 120 and 20 <= y1 - y0 <= 120, r.box
         assert r.mask.shape == grey.shape and r.mask.dtype == bool
+        # whole, round coins: a disc fills pi/4 of its box, and the box is about square
+        fill = r.mask.sum() / ((x1 - x0) * (y1 - y0))
+        assert 0.65 <= fill <= 0.9 and 0.75 <= (x1 - x0) / (y1 - y0) <= 1.33, (r.box, fill)
+    # the first result is the central one
+    cx, cy = (res[0].box[0] + res[0].box[2]) / 2, (res[0].box[1] + res[0].box[3]) / 2
+    assert abs(cx - grey.shape[1] / 2) < grey.shape[1] * 0.3 and abs(cy - grey.shape[0] / 2) < grey.shape[0] * 0.3
 
 
 def test_factory_and_torch_free_classical_path(tmp_path: Path) -> None:
