@@ -96,7 +96,13 @@ def capture_camera(device: str, frames: int = 1, warmup: int = 5, lock_exposure:
     if frames < 1:
         raise BadInput(f"--frames must be at least 1, got {frames}", "pass --frames 1 or more")
     src: int | str = int(device) if re.fullmatch(r"\d+", device) else device
-    cap = cv2.VideoCapture(src)
+    log = cv2.utils.logging
+    level = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_ERROR)  # a missing camera is our one-line error, not OpenCV's warnings
+    try:
+        cap = cv2.VideoCapture(src)
+    finally:
+        log.setLogLevel(level)
     try:
         if not cap.isOpened():
             raise BadInput(f"could not open camera {device!r}", "check --device (a camera index such as 0, or a video file)")
