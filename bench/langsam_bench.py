@@ -9,7 +9,14 @@ Builds Grounding DINO tiny (Swin-T backbone, BERT-base text encoder, 900 queries
 meaningless, so the timing fixes the number of boxes SAM decodes (``--boxes``, default 1: one object per
 photo) with box_threshold 0 and max_detections = boxes. Timing only: no quality figure comes from here.
 
-``--sam-checkpoint`` also times ``SamCheckpointSegmenter`` with a random ViT-B state dict.
+``--sam-checkpoint`` also times ``SamCheckpointSegmenter`` with a random ViT-B state dict. ``--quick`` skips
+the warm-up and the per-stage timings (one end-to-end call per run).
+
+Caveat, measured here: with random weights the SAM ViT-B image encoder runs about 10x slower on the
+processed 640x480 photo (resized to 1024x768 and zero-padded to 1024x1024) than on random-noise input of the
+same size (about 200 s against 20 s wall on 2 shared cores); ``torch.set_flush_denormal(True)`` halves it, so
+denormal floats from the padded area are the likely cause. Whether trained weights do the same is not known
+here (no weights can be downloaded), so the figure is an upper bound for real weights.
 
 Then prints the installed size of the ``[ml]`` extra: ``du`` of torch, torchvision, transformers and
 segment_anything in site-packages, and the size of every distribution the extra pulls in beyond the base
@@ -64,15 +71,19 @@ def build_models(root: Path) -> tuple[Path, Path]:
     return gd_dir, sam_dir
 
 
+WARMUP = True
+
+
 def timed(label: str, fn, runs: int) -> tuple[float, float, float]:
     """(median wall s, min wall s, median CPU s) of ``fn()`` over ``runs`` calls after one warm-up call.
 
     The CPU seconds (this process, all threads) divided by the thread count estimate the wall time on an idle
     machine when other jobs share the cores.
     """
-    t = time.perf_counter()
-    fn()
-    print(f"    {label}: warm-up {time.perf_counter() - t:.2f} s", flush=True)
+    if WARMUP:
+        t = time.perf_counter()
+        fn()
+        print(f"    {label}: warm-up {time.perf_counter() - t:.2f} s", flush=True)
     ts, cs = [], []
     for i in range(runs):
         t, c = time.perf_counter(), time.process_time()
@@ -153,7 +164,10 @@ def main() -> None:
     ap.add_argument("--sam-checkpoint", action="store_true", help="also time SamCheckpointSegmenter (ViT-B)")
     ap.add_argument("--keep", type=Path, help="save the random models here (kept) instead of a temp dir")
     ap.add_argument("--sizes-only", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="no warm-up; time only segment() end to end")
     args = ap.parse_args()
+    global WARMUP
+    WARMUP = not args.quick
     if args.sizes_only:
         install_sizes()
         return
@@ -161,6 +175,8 @@ def main() -> None:
     import torch
 
     from traypack.collect.langsam import LangSamSegmenter
+
+    nt = torch.get_num_threads()
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}")
     root = args.keep or Path(tempfile.mkdtemp(prefix="langsam-bench-"))
@@ -178,12 +194,12 @@ def main() -> None:
         boxes = [d.box for d in seg.detector.detect(image, prompt)[: args.boxes]]
         print(f"first detect call: {time.perf_counter() - t:.1f} s", flush=True)
         print(f"image 640x480, prompt {prompt!r}, {len(boxes)} box(es) to SAM, {args.runs} runs after a warm-up")
-        nt = torch.get_num_threads()
-        det = timed("detect", lambda: seg.detector.detect(image, prompt), args.runs)
-        sam = timed("sam", lambda: seg.sam.masks(image, boxes), args.runs)
-        e2e = timed("segment", lambda: seg.segment(image, prompt), args.runs)
-        for name, (med, mn, cpu) in (("Grounding DINO tiny detect", det), ("SAM ViT-B encode + decode", sam),
-                                     ("langsam segment(), end to end", e2e)):
+        parts = [] if args.quick else [
+            ("Grounding DINO tiny detect", timed("detect", lambda: seg.detector.detect(image, prompt), args.runs)),
+            ("SAM ViT-B encode + decode", timed("sam", lambda: seg.sam.masks(image, boxes), args.runs)),
+        ]
+        parts.append(("langsam segment(), end to end", timed("segment", lambda: seg.segment(image, prompt), args.runs)))
+        for name, (med, mn, cpu) in parts:
             print(f"  {name:<32} median {med:6.2f} s wall (min {mn:.2f}); {cpu:.2f} CPU s = {cpu / nt:.2f} s on {nt} idle cores")
         del seg
         if args.sam_checkpoint:
