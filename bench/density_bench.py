@@ -41,11 +41,11 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from traypack.db import MaskDB, import_folder  # noqa: E402
-from traypack.footprint import Footprint  # noqa: E402
-from traypack.pack import HSR, PackSettings, Tray, plan_objects  # noqa: E402
-from traypack.pack.optimise import optimise  # noqa: E402
-from traypack.pack.validate import check_plan  # noqa: E402
+from traypack.db import MaskDB, import_folder
+from traypack.footprint import Footprint
+from traypack.pack import HSR, PackSettings, Tray, plan_objects
+from traypack.pack.optimise import optimise
+from traypack.pack.validate import check_plan
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
@@ -279,10 +279,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
     ap.add_argument("--rows", type=int, default=200, help="ESICUP raster cells across the strip")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
+    ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     parts = args.only or ["seven", "curve", "capacity"]
-    sparrow = have_sparrow()
+    sparrow = have_sparrow() and not args.no_sparrow
     if not sparrow:
         print("note: spyrrow is not installed (pip install 'traypack[sparrow]'): sparrow columns are skipped")
     all_fps = load_all() if set(parts) - {"esicup"} else {}
