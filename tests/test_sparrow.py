@@ -102,3 +102,13 @@ def test_cli_engine_sparrow(tmp_path) -> None:
     plan = read_plan(out)
     assert plan.strategy == "sparrow" and plan.metrics["placed"] == 2
     assert check_plan(plan, fps, Tray(), gap_mm=2.0).ok
+
+
+@needs_spyrrow
+def test_sparrow_reports_objects_larger_than_the_tray() -> None:
+    fps = [Footprint("huge", rect_mask(300, 250), 1.0, 10.0), Footprint("ok", rect_mask(40, 30), 1.0, 20.0)]
+    tray = Tray(200.0, 120.0)
+    plan = plan_sparrow(fps, tray, PackSettings(hand=None), time_budget_s=1, seed=0)
+    by = {p.name: p for p in plan.placements}
+    assert by["ok"].placed and not by["huge"].placed and "larger than the tray" in by["huge"].reason
+    assert check_plan(plan, fps, tray, gap_mm=2.0).ok

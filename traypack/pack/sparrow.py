@@ -102,10 +102,10 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     unplaced: dict[int, str] = {}
     items = []
     for i, (fp, poly) in enumerate(zip(footprints, polys)):
-        ext = np.hypot(poly[:, 0], poly[:, 1]).max()
-        size = poly.max(axis=0) - poly.min(axis=0)
-        if min(size) > strip_w and 2 * ext > strip_w + 1e-9 and min(size) > strip_w:
-            unplaced[i] = f"larger than the tray: its outline does not fit in the {strip_w:g} mm width"
+        (_, _), (rw, rh), _ = cv2.minAreaRect(poly.astype(np.float32))
+        if min(rw, rh) > strip_w or max(rw, rh) > room_l and min(rw, rh) > room_l:
+            unplaced[i] = (f"larger than the tray: its outline ({max(rw, rh):.0f} x {min(rw, rh):.0f} mm) does not "
+                           f"fit in {room_l:g} x {strip_w:g} mm")
             continue
         if settings.hand is not None:
             _, _, reason = settings.hand.grasp(fp)
@@ -118,10 +118,13 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     strip_len = 0.0
     if items:
         inst = spyrrow.StripPackingInstance("traypack", float(strip_w), items)
-        cfg = spyrrow.StripPackingConfig(early_termination=False, total_computation_time=max(1, int(round(time_budget_s))),
+        cfg = spyrrow.StripPackingConfig(early_termination=False, total_computation_time=max(1, round(time_budget_s)),
                                          num_workers=num_workers, seed=int(seed),
                                          min_items_separation=float(settings.gap_mm) if settings.gap_mm > 0 else None)
-        sol = inst.solve(cfg)
+        try:
+            sol = inst.solve(cfg)
+        except (ValueError, RuntimeError) as exc:  # e.g. an outline wider than the strip at every yaw
+            raise BadInput(f"sparrow could not pack these objects ({exc})", "use --engine native") from exc
         strip_len = float(sol.width)
         for pi in sol.placed_items:
             i = int(pi.id)
