@@ -284,7 +284,7 @@ def main() -> None:
     cv2.setNumThreads(1)
     parts = args.only or ["seven", "curve", "capacity"]
     sparrow = have_sparrow() and not args.no_sparrow
-    if not sparrow:
+    if not have_sparrow():
         print("note: spyrrow is not installed (pip install 'traypack[sparrow]'): sparrow columns are skipped")
     all_fps = load_all() if set(parts) - {"esicup"} else {}
     if "seven" in parts:
