@@ -193,7 +193,7 @@ def main() -> None:
         t = time.perf_counter()
         boxes = [d.box for d in seg.detector.detect(image, prompt)[: args.boxes]]
         print(f"first detect call: {time.perf_counter() - t:.1f} s", flush=True)
-        print(f"image 640x480, prompt {prompt!r}, {len(boxes)} box(es) to SAM, {args.runs} runs after a warm-up")
+        print(f"image 640x480, prompt {prompt!r}, {len(boxes)} box(es) to SAM, {args.runs} run(s)" + ("" if args.quick else " after a warm-up"))
         parts = [] if args.quick else [
             ("Grounding DINO tiny detect", timed("detect", lambda: seg.detector.detect(image, prompt), args.runs)),
             ("SAM ViT-B encode + decode", timed("sam", lambda: seg.sam.masks(image, boxes), args.runs)),
