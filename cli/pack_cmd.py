@@ -58,9 +58,29 @@ def pack(
     time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
     engine: Annotated[str, typer.Option("--engine", help="native (ours: raster masks, execution order, finger clearance) or sparrow (needs traypack[sparrow]).")] = "native",
+    observed: Annotated[Path | None, typer.Option("--observed", help="Feedback: photo of the tray as it is now (marker visible); with --plan, --camera and --tray TRAY.yml.", show_default=False)] = None,
+    observed_mask: Annotated[Path | None, typer.Option("--observed-mask", help="Feedback: top-view mask of the tray floor (white = occupied), with --plan.", show_default=False)] = None,
+    plan_in: Annotated[Path | None, typer.Option("--plan", help="Feedback: the plan being executed.", show_default=False)] = None,
+    camera: Annotated[Path | None, typer.Option("--camera", help="Feedback: intrinsics of the --observed photo.", show_default=False)] = None,
     db: DbOption = None,
 ) -> None:
-    """Plan objects onto a tray (lowest first) and write plan.json. Exit 0: all placed; 1: some unplaced; 2: bad input."""
+    """Plan objects onto a tray (lowest first) and write plan.json. Exit 0: all placed; 1: some unplaced; 2: bad input.
+
+    With --observed PHOTO (or --observed-mask PNG) and --plan PLAN.json: observe the tray as it actually is,
+    keep what stands on it and every still-feasible planned position, and re-plan the rest around it
+    (the same as `traypack replan`; --tray is then the tray calibration YAML).
+    """
+    if observed is not None or observed_mask is not None or plan_in is not None:
+        from cli.report_cmd import replan
+
+        if plan_in is None:
+            raise BadInput("--observed/--observed-mask re-plan an existing plan", "pass --plan PLAN.json")
+        if names or objects_file:
+            raise BadInput("a re-plan takes its objects from --plan", "drop the object names / --objects-file")
+        tray_yml = Path(tray) if observed is not None else None
+        replan(plan=plan_in, out=out, observed=observed, observed_mask=observed_mask, camera=camera,
+               tray=tray_yml, db=db, png=png, report_dir=None, observed_margin_mm=1.0, res_mm=0.5)
+        return
     if engine not in ("native", "sparrow"):
         raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
     if not (time_budget >= 0 and time_budget < 1e6):

@@ -176,3 +176,22 @@ def test_replan_photo_cli(setup, tmp_path: Path) -> None:  # type: ignore[no-unt
                             "--tray", str(tr), "--db", str(db), "--out", str(out)])
     assert r.exit_code in (0, 1), r.output
     assert read_plan(out).metrics["on_tray"] == 3
+
+
+def test_pack_observed_is_the_replan(setup, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The issue's spelling, `traypack pack --observed PHOTO --camera --tray --plan`, gives the same plan."""
+    folder, db, plan, fps, fps_list = setup
+    layout, _ = midway(plan)
+    img, intr, calib = photo(layout, fps_list, seed=8)
+    ph, cam, tr = write_photo_inputs(tmp_path / "in", img, intr, calib)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    common = ["--plan", str(folder / "plan.json"), "--observed", str(ph), "--camera", str(cam), "--tray", str(tr),
+              "--db", str(db)]
+    r1 = runner.invoke(app, ["replan", *common, "--out", str(a)])
+    r2 = runner.invoke(app, ["pack", *common, "--out", str(b)])
+    assert r1.exit_code in (0, 1) and r2.exit_code == r1.exit_code, (r1.output, r2.output)
+    pa, pb = read_plan(a), read_plan(b)
+    assert [(p.name, p.x_mm, p.y_mm, p.extra.get("status")) for p in pa.placements] == \
+           [(p.name, p.x_mm, p.y_mm, p.extra.get("status")) for p in pb.placements]
+    r3 = runner.invoke(app, ["pack", "--observed", str(ph), "--db", str(db), "--out", str(tmp_path / "c.json")])
+    assert r3.exit_code == 2 and "--plan" in r3.output and not (tmp_path / "c.json").exists()
