@@ -201,6 +201,8 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
         key = layout_key(engine, layout)
         if best is None or key < best[0]:
             best = (key, layout)
+        if best[0][0] == 0:
+            break  # every object placed: the next building orders are only a fallback (the optimiser tries them)
     assert best is not None
     layout = best[1]
     placements: list[Placement | None] = [None] * len(footprints)
@@ -243,8 +245,9 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
 
 
 def construction_orders(fps: Sequence[Footprint], exec_order: list[int], settings: PackSettings) -> list[list[int]]:
-    """Orders in which the default strategy builds candidate layouts (the best one is kept): largest area
-    first and longest side first (building in execution order was never better on the YCB sets measured).
+    """Orders in which the default strategy builds candidate layouts: largest area first, then, as fallbacks
+    when objects are left out, longest side first and the execution order itself. (On the YCB sets measured
+    largest-first was the densest; building in execution order never won.)
 
     Building order is not execution order: the plan is always executed in ``exec_order``; the finger
     clearance is kept against the objects executed earlier whatever order the layout was built in.
@@ -255,7 +258,7 @@ def construction_orders(fps: Sequence[Footprint], exec_order: list[int], setting
         return max(h, w) * fps[i].mm_per_px
     long_first = sorted(exec_order, key=lambda i: (-longest(i), exec_order.index(i)))
     out: list[list[int]] = []
-    for o in (area, long_first):
+    for o in (area, long_first, list(exec_order)):
         if o not in out:
             out.append(o)
     return out
