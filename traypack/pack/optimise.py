@@ -54,19 +54,19 @@ from traypack.pack.planner import (
     ObjectKernels,
     PackSettings,
     build_kernels,
-    compute_metrics,
     construct,
     construction_orders,
     execution_order,
     layout_key,
+    layout_to_plan,
     pad_for,
     plan_objects,
 )
-from traypack.pack.raster import Kernel, _rot, sample_footprint, subsamples, yaws
+from traypack.pack.raster import Kernel, rasterise, yaws
 from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
 from traypack.pack.validate import check_plan
-from traypack.plan import Placement, Plan
+from traypack.plan import Plan
 
 #: DFT-grid cells processed per second of budget (calibrated on the 2-core development machine so that a
 #: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
@@ -108,49 +108,7 @@ def rasterise_offset(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, f
     parts that the integer grid of the plain kernels cannot reach: sub-pixel positions. Same conservative
     sampling (a cell belongs to the footprint when its centre or a point within 0.01 cell maps into the mask).
     """
-    from traypack.pack.raster import _extent_mm
-
-    pts = _extent_mm(fp, yaw_deg)
-    rot = _rot(yaw_deg)
-    fingers_t = None
-    if fingers_mm is not None:
-        fingers_t = fingers_mm @ rot.T
-        pts = np.concatenate([pts, fingers_t.reshape(-1, 2)])
-    gap_px = int(np.ceil(gap_mm / res - 1e-9)) if gap_mm > 0 else 0
-    pad = gap_px + 2
-    xmin, ymin = pts.min(axis=0)
-    xmax, ymax = pts.max(axis=0)
-    cx = -xmin / res + pad + dx
-    cy = ymax / res + pad + dy
-    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad + 1
-    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad + 1
-    f = subsamples(fp, res)
-    sub = (np.arange(kw * f) + 0.5) / f
-    col_mm = ((sub - cx) * res)[None, :]
-    row_mm = (-((np.arange(kh * f) + 0.5) / f - cy) * res)[:, None]
-    core: np.ndarray = sample_footprint(fp, yaw_deg, res / f, col_mm, row_mm)
-    if f > 1:
-        core = np.asarray(core.reshape(kh, f, kw, f).any(axis=(1, 3)))
-    if not core.any():
-        core[min(kh - 1, int(cy)), min(kw - 1, int(cx))] = True
-    if gap_px > 0:
-        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
-        body = cv2.dilate(core.astype(np.uint8), disk).astype(bool)
-    else:
-        body = core.copy()
-    hit = body.copy()
-    fingers = None
-    if fingers_t is not None:
-        fz = np.zeros((kh, kw), dtype=np.uint8)
-        for poly in fingers_t:
-            pc = np.stack([poly[:, 0] / res + cx, -poly[:, 1] / res + cy], 1)
-            cv2.fillPoly(fz, [np.round((pc - 0.5) * 8).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=3)
-        fingers = fz.astype(bool)
-        hit |= fingers
-    ys, xs = np.nonzero(core)
-    bbox = (int(xs.min()), int(xs.max()) + 1, int(ys.min()), int(ys.max()) + 1)
-    return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox,
-                  fingers=fingers)
+    return rasterise(fp, yaw_deg, res, gap_mm, fingers_mm=fingers_mm, offset=(dx, dy))
 
 
 class _Search:
@@ -518,47 +476,6 @@ def _exact_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -
         objects = objects.copy()
         objects[r0 : r0 + kh, c0 : c0 + kw] |= k.core
     return True
-
-
-def layout_to_plan(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, objs: Sequence[ObjectKernels],
-                   order: Sequence[int], engine: FeasibilityEngine, layout: Layout,
-                   timing_ms: dict[str, Any], extra_settings: dict[str, Any] | None = None) -> Plan:
-    """A :class:`Plan` from a layout (per object index: kernel and padded top-left, or None), executed in
-    ``order``; the same placements, reasons and metrics as :func:`plan_objects` builds."""
-    from traypack.pack.planner import _placed_grid, _unplaced
-
-    placements: list[Placement | None] = [None] * len(footprints)
-    drawn = []
-    step = 0
-    for i in order:
-        o = objs[i]
-        fp = o.footprint
-        if o.reason:
-            placements[i] = _unplaced(fp, o.reason)
-            continue
-        if layout[i] is None:
-            why = "no free position on the tray" + (f" at any of {len(o.kernels)} yaws" if len(o.kernels) > 1 else " at yaw 0")
-            if settings.hand is not None:
-                why += " (with the hand's finger clearance)"
-            placements[i] = _unplaced(fp, why)
-            continue
-        k, r0, c0 = layout[i]  # type: ignore[misc]
-        drawn.append((k, r0, c0))
-        x, y = engine.pose_mm(k, r0, c0)
-        placements[i] = Placement(
-            name=fp.name, step=step, placed=True, reason=None, x_mm=round(x, 4), y_mm=round(y, 4),
-            yaw_deg=round(k.yaw_deg % 360.0, 6), height_mm=fp.height_mm, mask_sha256=fp.mask_sha256(),
-            extra={"grasp_deg": None if o.grasp_deg is None else round((o.grasp_deg + k.yaw_deg) % 180.0, 3)},
-        )
-        step += 1
-    placed_grid = _placed_grid(engine, drawn)
-    metrics = compute_metrics(tray, placed_grid, [fp for fp, p in zip(footprints, placements) if p and p.placed],
-                              len(footprints))
-    s = settings.to_json()
-    if extra_settings:
-        s.update(extra_settings)
-    return Plan(tray=tray.to_json(), strategy=settings.strategy, order=settings.order,
-                placements=[p for p in placements if p is not None], metrics=metrics, timing_ms=timing_ms, settings=s)
 
 
 def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings: PackSettings | None = None,

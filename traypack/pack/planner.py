@@ -205,6 +205,23 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
             break  # every object placed: the next building orders are only a fallback (the optimiser tries them)
     assert best is not None
     layout = best[1]
+    t_place = time.perf_counter()
+    plan = layout_to_plan(footprints, tray, settings, objs, order, engine, layout, {})
+    t_end = time.perf_counter()
+    plan.timing_ms = {"rasterise": round((t_raster - t0) * 1e3, 2), "place": round((t_place - t_raster) * 1e3, 2),
+                      "metrics": round((t_end - t_place) * 1e3, 2), "total": round((t_end - t0) * 1e3, 2),
+                      "feasibility_queries": engine.queries + sum(e.queries for e in pool._crops.values())}
+    return plan
+
+
+Layout = list[tuple[Kernel, int, int] | None]
+
+
+def layout_to_plan(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, objs: Sequence[ObjectKernels],
+                   order: Sequence[int], engine: FeasibilityEngine, layout: Sequence[tuple[Kernel, int, int] | None],
+                   timing_ms: dict[str, Any], extra_settings: dict[str, Any] | None = None) -> Plan:
+    """A :class:`Plan` from a layout (per object index: kernel and padded top-left cell, or None), executed in
+    ``order``: placements with steps, reasons for the unplaced, metrics."""
     placements: list[Placement | None] = [None] * len(footprints)
     drawn: list[tuple[Kernel, int, int]] = []
     step = 0
@@ -214,13 +231,14 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
         if o.reason:
             placements[i] = _unplaced(fp, o.reason)
             continue
-        if layout[i] is None:
+        cell = layout[i]
+        if cell is None:
             why = "no free position on the tray" + (f" at any of {len(o.kernels)} yaws" if len(o.kernels) > 1 else " at yaw 0")
             if settings.hand is not None:
                 why += " (with the hand's finger clearance)"
             placements[i] = _unplaced(fp, why)
             continue
-        k, r0, c0 = layout[i]
+        k, r0, c0 = cell
         drawn.append((k, r0, c0))
         x, y = engine.pose_mm(k, r0, c0)
         placements[i] = Placement(
@@ -229,19 +247,14 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
             extra={"grasp_deg": None if o.grasp_deg is None else round((o.grasp_deg + k.yaw_deg) % 180.0, 3)},
         )
         step += 1
-    t_place = time.perf_counter()
-    placed_objects = _placed_grid(engine, drawn)
-    metrics = compute_metrics(tray, placed_objects, [fp for fp, p in zip(footprints, placements) if p and p.placed],
+    placed_grid = _placed_grid(engine, drawn)
+    metrics = compute_metrics(tray, placed_grid, [fp for fp, p in zip(footprints, placements) if p and p.placed],
                               len(footprints))
-    t_end = time.perf_counter()
-    return Plan(
-        tray=tray.to_json(), strategy=settings.strategy, order=settings.order,
-        placements=[p for p in placements if p is not None], metrics=metrics,
-        timing_ms={"rasterise": round((t_raster - t0) * 1e3, 2), "place": round((t_place - t_raster) * 1e3, 2),
-                   "metrics": round((t_end - t_place) * 1e3, 2), "total": round((t_end - t0) * 1e3, 2),
-                   "feasibility_queries": engine.queries + sum(e.queries for e in pool._crops.values())},
-        settings=settings.to_json(),
-    )
+    s = settings.to_json()
+    if extra_settings:
+        s.update(extra_settings)
+    return Plan(tray=tray.to_json(), strategy=settings.strategy, order=settings.order,
+                placements=[p for p in placements if p is not None], metrics=metrics, timing_ms=timing_ms, settings=s)
 
 
 def construction_orders(fps: Sequence[Footprint], exec_order: list[int], settings: PackSettings) -> list[list[int]]:

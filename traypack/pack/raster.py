@@ -133,10 +133,12 @@ def _extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
 
 
 def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, hand: Hand | None = None,
-              fingers_mm: np.ndarray | None = None) -> Kernel:
+              fingers_mm: np.ndarray | None = None, offset: tuple[float, float] | None = None) -> Kernel:
     """Rasterise ``fp`` at ``yaw_deg`` on a grid of ``res`` mm per cell, with clearance ``gap_mm``.
 
     ``fingers_mm``: finger polygons in the footprint frame (2, 4, 2) from :meth:`Hand.grasp`, or None.
+    ``offset``: (dx, dy) in cells, 0 <= d < 1: shift the centroid within its cell, so that kernel positions
+    reach sub-cell centroid positions the plain kernel cannot (the canvas grows by one cell to hold it).
     """
     pts = _extent_mm(fp, yaw_deg)
     rot = _rot(yaw_deg)
@@ -148,10 +150,12 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     pad = gap_px + 2
     xmin, ymin = pts.min(axis=0)
     xmax, ymax = pts.max(axis=0)
-    cx = -xmin / res + pad
-    cy = ymax / res + pad
-    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad
-    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad
+    dx, dy = offset if offset is not None else (0.0, 0.0)
+    extra = 1 if offset is not None else 0
+    cx = -xmin / res + pad + dx
+    cy = ymax / res + pad + dy
+    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad + extra
+    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad + extra
     f = subsamples(fp, res)
     sub = (np.arange(kw * f) + 0.5) / f
     col_mm = ((sub - cx) * res)[None, :]
