@@ -507,7 +507,8 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     # every object gets its own list (repeated footprints share kernels, which is fine)
     pad0 = pad_for([k for o in objs for k in o.kernels])
     rank = {i: r for r, i in enumerate(order)}
-    # the start: exactly plan_objects' layout (same kernels, same engine padding, same build orders)
+    # the start: the best of all constructive building orders (plan_objects stops at the first that places every
+    # object), so the start is never worse than plan_objects' layout
     engine0 = FeasibilityEngine(tray, pad0)
     best_key: tuple[float, ...] | None = None
     start0: Layout = []
