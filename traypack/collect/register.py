@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -20,6 +19,7 @@ from traypack.collect.camera import CameraIntrinsics
 from traypack.collect.scale import Scale
 from traypack.collect.segment import Segmentation
 from traypack.errors import BadInput
+from traypack.plan import write_atomic
 from traypack.footprint import crop_mask
 
 #: Area difference (relative) to the same object's area already in the DB that is refused.
@@ -135,14 +135,7 @@ class ImageStore:
         if dest.exists():
             return rel, False
         self.root.mkdir(exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=self.root)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, dest)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomic(dest, data)
         return rel, True
 
     def remove(self, rel: str) -> None:
