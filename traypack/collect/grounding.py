@@ -384,3 +384,26 @@ class GroundingDinoDetector:
             dets.append(Detection(box=box, score=float(s), phrase=phrase))
         dets.sort(key=lambda d: -d.score)
         return dets
+
+
+def to_segmentations(dets: "list[Detection]", masks: Any, mask_scores: Any, prompt: str,
+                     detector: "GroundingDinoDetector") -> list[Any]:
+    """One :class:`~traypack.collect.segment.Segmentation` per detection with a non-empty mask, best first.
+
+    ``masks``: bool (N, H, W) full-image masks, one per detection; ``mask_scores``: (N,) SAM predicted IoU.
+    score = detector score x mask score; the label is the detector's phrase, else the prompt.
+    """
+    from traypack.collect.segment import Segmentation
+
+    label_default = prompt.strip().strip(".").strip()
+    out = []
+    for d, m, ms in zip(dets, masks, mask_scores):
+        if not m.any():
+            continue
+        out.append(Segmentation(
+            mask=m, score=float(d.score * float(ms)), box=d.box, label=d.phrase or label_default,
+            extra={"detector_score": float(d.score), "mask_score": float(ms), "phrase": d.phrase,
+                   "box_threshold": detector.box_threshold, "text_threshold": detector.text_threshold},
+        ))
+    out.sort(key=lambda s: -s.score)
+    return out

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from traypack.collect.grounding import (
+    to_segmentations,
     DEFAULT_SAM,
     Box,
     Detection,
@@ -230,15 +231,4 @@ class LangSamSegmenter:
         hint = check_hint_box(box, w, h)
         dets = select_detections(self.detector.detect(img, prompt), hint, self.max_detections)
         masks, mask_scores = self.sam.masks(img, [d.box for d in dets])
-        label_default = prompt.strip().strip(".").strip()
-        out: list[Segmentation] = []
-        for d, m, ms in zip(dets, masks, mask_scores):
-            if not m.any():
-                continue
-            out.append(Segmentation(
-                mask=m, score=float(d.score * float(ms)), box=d.box, label=d.phrase or label_default,
-                extra={"detector_score": float(d.score), "mask_score": float(ms), "phrase": d.phrase,
-                       "box_threshold": self.detector.box_threshold, "text_threshold": self.detector.text_threshold},
-            ))
-        out.sort(key=lambda s: -s.score)
-        return out
+        return to_segmentations(dets, masks, mask_scores, prompt, self.detector)

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from traypack.collect.grounding import (
+    to_segmentations,
     Box,
     GroundingDinoDetector,
     _versions,
@@ -216,15 +217,4 @@ class SamCheckpointSegmenter:
                 scores_l.append(iou[idx, best].clamp(0.0, 1.0).float().cpu().numpy())
         self.predictor.reset_image()
         masks_np, scores_np = np.concatenate(masks_l), np.concatenate(scores_l)
-        label_default = prompt.strip().strip(".").strip()
-        out: list[Segmentation] = []
-        for d, m, ms in zip(dets, masks_np, scores_np):
-            if not m.any():
-                continue
-            out.append(Segmentation(
-                mask=m, score=float(d.score * float(ms)), box=d.box, label=d.phrase or label_default,
-                extra={"detector_score": float(d.score), "mask_score": float(ms), "phrase": d.phrase,
-                       "box_threshold": self.detector.box_threshold, "text_threshold": self.detector.text_threshold},
-            ))
-        out.sort(key=lambda s: -s.score)
-        return out
+        return to_segmentations(dets, masks_np, scores_np, prompt, self.detector)
