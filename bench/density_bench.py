@@ -33,7 +33,6 @@ import json
 import math
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -41,13 +40,12 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from traypack.db import MaskDB, import_folder
+from ycb_data import SHARED, load_ycb  # noqa: E402
 from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray, plan_objects
 from traypack.pack.optimise import optimise
 from traypack.pack.validate import check_plan
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
          "006_mustard_bottle", "025_mug", "003_cracker_box"]
 PUBLISHED = {"albano": 89.53, "dagli": 89.31, "fu": 92.39, "jakobs1": 89.08, "jakobs2": 84.73, "mao": 86.03,
@@ -63,16 +61,7 @@ def have_sparrow() -> bool:
 
 
 def load_all() -> dict[str, Footprint]:
-    masks = SHARED / "ycb" / "masks"
-    if not masks.is_dir():
-        sys.exit(f"skip: {masks} is absent (the benchmark reads the real YCB footprints from ../shared)")
-    tmp = Path(tempfile.mkdtemp()) / "ycb.sqlite"
-    with MaskDB.create(tmp) as db:
-        import_folder(db, masks)
-        names = db.names()
-        if names is None:
-            raise SystemExit("mask DB has no list()")
-        return {n: fp for n, fp in zip(names, db.footprints(names))}
+    return load_ycb()
 
 
 def checked(plan, fps, tray, hand, gap) -> str:

@@ -16,7 +16,6 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -24,25 +23,19 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from traypack.db import MaskDB, import_folder  # noqa: E402
+from ycb_data import load_ycb  # noqa: E402
 from traypack.pack import HSR, PackSettings, Tray, plan_objects  # noqa: E402
 from traypack.pack.feasibility import FeasibilityEngine, naive_feasible  # noqa: E402
 from traypack.pack.planner import pad_for  # noqa: E402
 from traypack.pack.raster import rasterise  # noqa: E402
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
          "006_mustard_bottle", "025_mug", "003_cracker_box"]
 
 
 def load(names: list[str]):
-    masks = SHARED / "ycb" / "masks"
-    if not masks.is_dir():
-        sys.exit(f"skip: {masks} is absent (the benchmark reads the real YCB footprints from ../shared)")
-    tmp = Path(tempfile.mkdtemp()) / "ycb.sqlite"
-    with MaskDB.create(tmp) as db:
-        import_folder(db, masks)
-        return db.footprints(names)
+    fps = load_ycb(names)
+    return [fps[n] for n in names]
 
 
 def best_of(fn, n: int) -> float:
