@@ -112,3 +112,22 @@ def test_cropped_engine_agrees_with_full_tray(seed: int) -> None:
         assert np.array_equal(a.ok[:, : b.ok.shape[1]], b.ok)
         assert b.ok.shape[1] == 60 - k.shape[1] - b.c_off + 1
         assert np.array_equal(b.ok, naive_feasible(crop, k))
+
+
+def test_nothing_executed_earlier_leaves_the_fingers_free() -> None:
+    """Building out of execution order with no object executed earlier: only the body is tested, the fingers may
+    stand on objects executed later (they are not there yet), and the answer still equals the AND scan."""
+    rng = np.random.default_rng(11)
+    tray = Tray(80.0, 50.0, 1.0, 1.0)
+    fp = Footprint("blob", random_blob(rng, 12), 1.0, 10.0)
+    fingers = Hand("t", 6.0, 4.0, 100.0).grasp(fp)[1]
+    kernels = [rasterise(fp, yaw, 1.0, gap_mm=1.0, fingers_mm=fingers) for yaw in (0.0, 30.0)]
+    eng = FeasibilityEngine(tray, pad_for(kernels))
+    occ = rng.random(tray.shape) < 0.01
+    eng.set_state(occ, earlier=np.zeros(tray.shape, bool))
+    for k in kernels:
+        with_empty = eng.feasible(k).ok
+        assert np.array_equal(with_empty, naive_feasible(eng, k))
+    eng.set_state(occ)  # everything executed earlier: the fingers must avoid it all
+    assert sum(eng.feasible(k).ok.sum() for k in kernels) < sum(
+        FeasibilityEngine(tray, pad_for(kernels)).feasible(k).ok.sum() for k in kernels)

@@ -170,6 +170,11 @@ class Footprint:
 
     def mask_sha256(self) -> str:
         """sha256 (hex) of the canonical PNG blob; the plan records it to tie a placement to its mask."""
+        return self._mask_sha256
+
+    @cached_property
+    def _mask_sha256(self) -> str:
+        # computed once: a footprint's mask is not changed after construction (like area_px and centroid_px)
         return hashlib.sha256(self.mask_png()).hexdigest()
 
     def describe(self) -> dict[str, Any]:

@@ -60,11 +60,12 @@ class FeasibilityEngine:
         self.cols = self.full_shape[1] if cols is None else max(1, min(int(cols), self.full_shape[1]))
         self.grid_shape = (self.full_shape[0], self.cols)
         self.dft_shape = (cv2.getOptimalDFTSize(self.grid_shape[0]), cv2.getOptimalDFTSize(self.grid_shape[1]))
-        walls = np.ones(self.full_shape, dtype=bool)
-        walls[p : p + rows, p : p + tcols] = ~tray.usable()
-        self.walls = walls[:, : self.cols].copy()
         usable = tray.usable()
-        ys, xs = np.nonzero(usable)
+        walls = np.ones(self.full_shape, dtype=bool)
+        walls[p : p + rows, p : p + tcols] = ~usable
+        self.walls = walls[:, : self.cols].copy()
+        xs = np.flatnonzero(usable.any(axis=0))
+        ys = np.flatnonzero(usable.any(axis=1))
         # bounding box of the usable floor in padded coordinates (half-open), clipped to the crop
         self.usable_box = (int(xs.min()) + p, min(self.cols, int(xs.max()) + 1 + p), int(ys.min()) + p, int(ys.max()) + 1 + p)
         self._walls_spec = None if tray.walls_are_box else self._spectrum(self.walls)
@@ -75,6 +76,7 @@ class FeasibilityEngine:
         self._earlier_spec: np.ndarray | None = None
         self._core_spec: np.ndarray | None = self._walls_spec
         self._earlier: np.ndarray | None = None
+        self._no_earlier = False
         self._body_blockers = self.objects
         self.queries = 0
 
@@ -123,9 +125,11 @@ class FeasibilityEngine:
             blk = self.objects | self._padded(later_fingers)
         self._body_blockers = blk
         self._obj_spec = self._spectrum(blk)
-        self._earlier_spec = None if earlier is None else self._spectrum(self._padded(earlier))
-        self._core_spec = self._walls_spec
         self._earlier = None if earlier is None else self._padded(earlier)
+        # nothing executed earlier: the fingers have nothing to avoid, only the body channel is asked
+        self._no_earlier = self._earlier is not None and not self._earlier.any()
+        self._earlier_spec = None if self._earlier is None or self._no_earlier else self._spectrum(self._earlier)
+        self._core_spec = self._walls_spec
 
     def add(self, k: Kernel, r0: int, c0: int) -> None:
         """Draw kernel ``k``'s core at padded top-left (r0, c0) into the occupancy (in execution order)."""
@@ -158,7 +162,8 @@ class FeasibilityEngine:
         r_lo, r_hi, c_lo, c_hi = rng
         self.queries += 1
         if self._earlier_spec is None or k.fingers is None:
-            prod = cv2.mulSpectrums(self._obj_spec, self._kspec(k, "hit" if self._earlier_spec is None else "body"), 0, conjB=True)
+            part = "hit" if self._earlier is None else "body"
+            prod = cv2.mulSpectrums(self._obj_spec, self._kspec(k, part), 0, conjB=True)
         else:
             prod = cv2.mulSpectrums(self._obj_spec, self._kspec(k, "body"), 0, conjB=True)
             prod += cv2.mulSpectrums(self._earlier_spec, self._kspec(k, "fingers"), 0, conjB=True)

@@ -20,7 +20,8 @@ import numpy as np
 
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
-from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.coarse import CoarseBound
+from traypack.pack.feasibility import Feasible, FeasibilityEngine
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.hand import HSR, Hand
 from traypack.pack.raster import Kernel, rasterise, yaws
@@ -286,6 +287,7 @@ class EnginePool:
         self.full = full
         self.step = step
         self._crops: dict[int, FeasibilityEngine] = {}
+        self.coarse = CoarseBound(full)
 
     def crop(self, cols: int) -> FeasibilityEngine:
         cols = int(np.ceil(cols / self.step) * self.step)
@@ -343,9 +345,16 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
             if eng is not full:
                 engines = [eng, full]
         choice: Choice | None = None
+        bounds = None
+        if pool is not None and tol is not None:
+            pool.coarse.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
+            bounds = [pool.coarse.reach(k) for k in o.kernels]
         for eng in engines:
             eng.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
-            feas = [eng.feasible(k) for k in o.kernels]
+            if bounds is None:
+                feas = [eng.feasible(k) for k in o.kernels]
+            else:
+                feas = _pruned_queries(eng, o.kernels, bounds, used_hi, tol)
             choice = choose(eng, feas, PackState(used_hi=used_hi))
             if eng is full:
                 break
@@ -362,6 +371,27 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
         layout[i] = (k, r0, c0)
         placed.append(i)
     return layout
+
+
+def _pruned_queries(eng: FeasibilityEngine, kernels: Sequence[Kernel], bounds: Sequence[int | None], used_hi: int,
+                    tol: int) -> list[Feasible]:
+    """Exact answers for the kernels that can matter to a strategy taking the smallest used length within
+    ``tol`` cells (:class:`Compact`): kernels are asked in order of their coarse lower bound
+    (:mod:`traypack.pack.coarse`) until the next bound exceeds the best exact used length plus ``tol``; the
+    rest could not be chosen. Returned in the kernels' own order, so ties are broken as without pruning."""
+    order = sorted((max(b, used_hi), j) for j, b in enumerate(bounds) if b is not None)
+    got: dict[int, Feasible] = {}
+    best: int | None = None
+    for lb, j in order:
+        if best is not None and lb > best + tol:
+            break
+        f = eng.feasible(kernels[j])
+        got[j] = f
+        if f.ok.size and f.ok.any():
+            cols = np.flatnonzero(f.ok.any(axis=0))
+            m = max(int(cols[0]) + f.c_off + f.kernel.bbox[1], used_hi)
+            best = m if best is None else min(best, m)
+    return [got[j] for j in sorted(got)]
 
 
 def layout_key(engine: FeasibilityEngine, layout: Sequence[tuple[Kernel, int, int] | None]) -> tuple[float, ...]:

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from traypack.footprint import Footprint
+from traypack.pack.arrays import nonzero2d
 from traypack.pack.hand import Hand
 
 _EPS = 0.01  # cells: extra sample offsets make the raster robust to float ties on cell boundaries
@@ -91,13 +92,13 @@ def sample_footprint(fp: Footprint, yaw_deg: float, res: float, col_mm: np.ndarr
     out = _warp_nearest(fp, yaw_deg, res, col_mm, row_mm)
     # only cells next to the boundary can change: test the diagonal offsets there
     ring = cv2.dilate(out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~out
-    rr, cc = np.nonzero(ring)
+    rr, cc = nonzero2d(ring)
     if rr.size:
-        dx0 = np.broadcast_to(col_mm, out.shape)[rr, cc]
-        dy0 = np.broadcast_to(row_mm, out.shape)[rr, cc]
-        extra = np.zeros(rr.shape, dtype=bool)
-        for ox, oy in ((eps, eps), (eps, -eps), (-eps, eps), (-eps, -eps)):
-            extra |= test(dx0 + ox * res, dy0 + oy * res)
+        # the four diagonal offsets of every ring cell, tested in one call: (4, n)
+        e = eps * res
+        dx = col_mm[0, cc][None, :] + np.array([e, e, -e, -e])[:, None]
+        dy = row_mm[rr, 0][None, :] + np.array([e, -e, e, -e])[:, None]
+        extra = test(dx, dy).any(axis=0)
         out[rr[extra], cc[extra]] = True
     return out
 
@@ -181,8 +182,9 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
             cv2.fillPoly(fingers, [np.round((pc - 0.5) * 8).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=3)
         fingers = fingers.astype(bool)
         hit |= fingers
-    ys, xs = np.nonzero(core)
-    bbox = (int(xs.min()), int(xs.max()) + 1, int(ys.min()), int(ys.max()) + 1)
+    xs = np.flatnonzero(core.any(axis=0))
+    ys = np.flatnonzero(core.any(axis=1))
+    bbox = (int(xs[0]), int(xs[-1]) + 1, int(ys[0]), int(ys[-1]) + 1)
     return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox, fingers=fingers)
 
 

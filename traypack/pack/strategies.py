@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from traypack.pack.arrays import nonzero2d
 from traypack.pack.feasibility import Feasible, FeasibilityEngine
 from traypack.pack.raster import Kernel
 
@@ -46,7 +47,7 @@ def bottom_left(engine: FeasibilityEngine, feas: list[Feasible], state: PackStat
         if not f.ok.any():
             continue
         k = f.kernel
-        rr, cc = np.nonzero(f.ok)
+        rr, cc = nonzero2d(f.ok)
         left = cc + f.c_off + k.bbox[0]
         bottom = -(rr + f.r_off + k.bbox[3])  # larger row = lower y; minimise y of the lowest edge
         key = left.astype(np.int64) * 1_000_000 + bottom
@@ -81,7 +82,7 @@ class Compact:
         v = self._rings.get(key)
         if v is None:
             ring = _ring(k)
-            rr, cc = np.nonzero(ring)
+            rr, cc = nonzero2d(ring)
             v = (rr, cc, ring, int(rr.size))
             self._rings[key] = v
             self._keep = getattr(self, "_keep", [])
@@ -95,7 +96,7 @@ class Compact:
         for f in feas:
             if not f.ok.any():
                 continue
-            cols_ok = np.nonzero(f.ok.any(axis=0))[0]
+            cols_ok = np.flatnonzero(f.ok.any(axis=0))
             right = cols_ok + f.c_off + f.kernel.bbox[1]
             new_len = np.maximum(right, state.used_hi)
             m = int(new_len.min())
@@ -109,7 +110,7 @@ class Compact:
             if m > best_len + self.tol_px:
                 continue
             k = f.kernel
-            rr, cc = np.nonzero(f.ok)
+            rr, cc = nonzero2d(f.ok)
             r0 = rr + f.r_off
             c0 = cc + f.c_off
             right = c0 + k.bbox[1]
