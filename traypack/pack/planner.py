@@ -144,6 +144,9 @@ def _same(a: Kernel, b: Kernel, tol: float = 0.03) -> bool:
     (ha, wa), (hb, wb) = a.shape, b.shape
     if abs(ha - hb) > 2 or abs(wa - wb) > 2:
         return False
+    na, nb = np.count_nonzero(a.hit), np.count_nonzero(b.hit)
+    if abs(na - nb) > tol * max(1, na):  # the symmetric difference is at least the difference in counts
+        return False
     dr, dc = int(round(a.cy - b.cy)), int(round(a.cx - b.cx))
     h, w = max(ha, hb + dr) - min(0, dr), max(wa, wb + dc) - min(0, dc)
     oa_r, oa_c = -min(0, dr), -min(0, dc)
