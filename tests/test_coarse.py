@@ -96,6 +96,10 @@ def test_pruned_construction_equals_unpruned(hand: Hand | None) -> None:
     pruned = construct(objs, build, rank, EnginePool(full), Compact())
 
     class NoBound:  # the coarse bound replaced by "every kernel may reach the tray's start"
+        f = 1
+
+        f = 1
+
         def set_state(self, *a, **kw) -> None: ...
         def reach(self, k) -> int:
             return 0

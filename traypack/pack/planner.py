@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from traypack.errors import BadInput
@@ -282,11 +283,12 @@ def construction_orders(fps: Sequence[Footprint], exec_order: list[int], setting
 
 
 class EnginePool:
-    """Feasibility engines cropped toward x = 0 (widths rounded up to multiples of ``step`` cells), sharing one
+    """Feasibility engines cropped toward x = 0 (widths rounded up to a multiple of ``step`` cells and then to a
+    fast DFT size), sharing one
     tray: a layout that fills the tray from x = 0 only needs the columns up to its used length plus one object,
     and a narrower grid is a cheaper DFT. Each engine keeps its own kernel-spectrum cache."""
 
-    def __init__(self, full: FeasibilityEngine, step: int = 48) -> None:
+    def __init__(self, full: FeasibilityEngine, step: int = 8) -> None:
         self.full = full
         self.step = step
         self._crops: dict[int, FeasibilityEngine] = {}
@@ -294,6 +296,7 @@ class EnginePool:
 
     def crop(self, cols: int) -> FeasibilityEngine:
         cols = int(np.ceil(cols / self.step) * self.step)
+        cols = cv2.getOptimalDFTSize(cols)  # the engine's DFT is then exactly as wide as its grid
         if cols >= self.full.full_shape[1]:
             return self.full
         eng = self._crops.get(cols)
@@ -340,18 +343,23 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
                     earlier_g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
                 elif k.fingers is not None:
                     later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
-        engines = [full]
-        overhang = max(k.shape[1] - k.bbox[1] for k in o.kernels)
-        if pool is not None and tol is not None:
-            width = min(k.bbox[1] - k.bbox[0] for k in o.kernels)
-            eng = pool.crop(used_hi + width + tol + overhang + 1)
-            if eng is not full:
-                engines = [eng, full]
         choice: Choice | None = None
         bounds = None
         if pool is not None and tol is not None:
             pool.coarse.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
             bounds = [pool.coarse.reach(k) for k in o.kernels]
+            if all(b is None for b in bounds):
+                continue  # fits nowhere for sure
+        engines = [full]
+        overhang = max(k.shape[1] - k.bbox[1] for k in o.kernels)
+        if pool is not None and tol is not None and bounds is not None:
+            width = min(k.bbox[1] - k.bbox[0] for k in o.kernels)
+            need = used_hi + width
+            # the coarse bound of the best yaw is a few cells (the coarse factor, twice) below its exact reach
+            reach = max(min(b for b in bounds if b is not None), used_hi) + 2 * pool.coarse.f + 2
+            eng = pool.crop(min(need, reach) + tol + overhang + 1)
+            if eng is not full:
+                engines = [eng, full]
         for eng in engines:
             eng.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
             if bounds is None:
