@@ -105,6 +105,7 @@ class Compact:
         if not cands:
             return None
         occ = engine.objects | engine.walls
+        occ_flat = occ.ravel()
         best: Choice | None = None
         for f, m in cands:
             if m > best_len + self.tol_px:
@@ -119,16 +120,19 @@ class Compact:
             r0, c0, new_len = r0[keep], c0[keep], new_len[keep]
             # contact is only possible where a neighbour position is infeasible: boundary of the ok map
             ok = f.ok
-            pad = np.pad(ok, 1, constant_values=False)
-            interior = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
-            on_edge = ~interior[r0 - f.r_off, c0 - f.c_off]
+            pad = np.zeros((ok.shape[0] + 2, ok.shape[1] + 2), dtype=bool)
+            pad[1:-1, 1:-1] = ok
+            pr, pc = r0 - f.r_off + 1, c0 - f.c_off + 1
+            on_edge = ~(pad[pr - 1, pc] & pad[pr + 1, pc] & pad[pr, pc - 1] & pad[pr, pc + 1])
             if on_edge.any():
                 r0, c0, new_len = r0[on_edge], c0[on_edge], new_len[on_edge]
             ring_r, ring_c, _, n_ring = self._ring_offsets(k)
             if r0.size > 4000:  # thin out huge candidate sets (open tray): keep the most left/bottom ones
                 order = np.lexsort((-(r0 + k.bbox[3]), c0 + k.bbox[0], new_len))[:4000]
                 r0, c0, new_len = r0[order], c0[order], new_len[order]
-            contact = occ[r0[:, None] + ring_r[None, :], c0[:, None] + ring_c[None, :]].sum(axis=1) / max(n_ring, 1)
+            gw = occ.shape[1]  # flat gathers: one index per (candidate, ring cell)
+            hits = occ_flat[(r0 * gw + c0)[:, None] + (ring_r * gw + ring_c)[None, :]]
+            contact = np.count_nonzero(hits, axis=1) / max(n_ring, 1)
             # score: used length (px, coarse), then contact, then left, then bottom
             score = (new_len - best_len) * 0.05 - contact + 1e-4 * (c0 + k.bbox[0]) - 1e-7 * (r0 + k.bbox[3])
             j = int(np.argmin(score))
