@@ -50,6 +50,7 @@ from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.planner import (
+    BuildState,
     EnginePool,
     ObjectKernels,
     PackSettings,
@@ -70,10 +71,18 @@ from traypack.plan import Plan
 
 #: DFT-grid cells processed per second of budget (calibrated on the 2-core development machine so that a
 #: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
-WORK_PER_SECOND = 3.5e7
+WORK_PER_SECOND = 1.6e7
 
-#: Share of the budget spent on ruin-and-recreate before the separator's strip-length reduction.
-RUIN_SHARE = 0.5
+#: Share of the budget spent on the search over building orders (first phase).
+ORDER_SHARE = 0.5
+
+#: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
+#: strip-length reduction takes the rest.
+RUIN_SHARE = 0.75
+
+#: Work per DFT-grid cell of one all-positions query of the constructive planner (its spectra, strategy and
+#: bookkeeping included), so that a second of budget is about as long in every phase.
+QUERY_WORK = 0.28
 
 #: The CLI's default search budget (s).
 DEFAULT_TIME_BUDGET_S = 1.0
@@ -432,6 +441,65 @@ class _Separator:
         return out
 
 
+def _pool_work(pool: EnginePool) -> float:
+    """Work (DFT-grid cells, see the module docstring) of every query a pool's engines have answered so far."""
+    engines = [pool.full, *pool._crops.values()]
+    fine = sum(e.queries * e.dft_shape[0] * e.dft_shape[1] for e in engines)
+    coarse = pool.coarse.queries * pool.coarse.dft_shape[0] * pool.coarse.dft_shape[1]
+    return QUERY_WORK * float(fine + coarse)
+
+
+def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[int, int], pool: EnginePool,
+                  layout0: Layout, work_budget: float, rng: np.random.Generator,
+                  stats: SearchStats, deadline: float = math.inf) -> tuple[list[int], Layout, float]:
+    """Local search over building orders, each decoded by the constructive planner (Compact, every yaw).
+
+    A move swaps two objects of the current order or moves one to another place; the layout is rebuilt from the
+    first changed place on (the steps before it are resumed, not recomputed). A candidate replaces the current
+    order when it is no worse by (objects left out, used length), or, with probability 0.1, when it is at most
+    two cells longer (to leave plateaus). Stops when the work is spent, every order has been tried, or the
+    clock passes ``deadline`` (``time.perf_counter()`` seconds). Returns (best order, its layout, work spent).
+    """
+    full = pool.full
+    w0 = _pool_work(pool)
+    cur, cur_lay = list(build0), layout0
+    cur_states: list[BuildState] = []
+    construct(objs, cur, rank, pool, Compact(), states=cur_states)
+    cur_key = layout_key(full, cur_lay)
+    best, best_lay, best_key = list(cur), cur_lay, cur_key
+    n = len(cur)
+    seen = {tuple(cur)}
+    every = math.factorial(n) if n <= 8 else math.inf
+    floor_work = 0.0  # every move costs at least one coarse query, so the loop always ends
+    while n > 1 and len(seen) < every and _pool_work(pool) - w0 + floor_work < work_budget:
+        if time.perf_counter() > deadline:
+            stats.stopped_by = "clock"
+            break
+        stats.moves += 1
+        floor_work += QUERY_WORK * pool.coarse.dft_shape[0] * pool.coarse.dft_shape[1]
+        cand = list(cur)
+        i, j = (int(x) for x in rng.choice(n, size=2, replace=False))
+        if rng.random() < 0.5:
+            cand[i], cand[j] = cand[j], cand[i]
+        else:
+            cand.insert(j, cand.pop(i))
+        key_t = tuple(cand)
+        if key_t in seen:
+            continue
+        seen.add(key_t)
+        first = next(p for p in range(n) if cand[p] != cur[p])
+        resume = next((st for st in cur_states if len(st.prefix) == first), None)
+        states: list[BuildState] = [] if resume is None else [st for st in cur_states if len(st.prefix) <= first]
+        lay = construct(objs, cand, rank, pool, Compact(), resume=resume, states=states)
+        key = layout_key(full, lay)
+        if key <= cur_key or (key[0] == cur_key[0] and key[1] <= cur_key[1] + 2 and rng.random() < 0.1):
+            cur, cur_lay, cur_key, cur_states = cand, lay, key, states
+            if key < best_key:
+                best, best_lay, best_key = list(cand), lay, key
+                stats.improvements += 1
+    return best, best_lay, _pool_work(pool) - w0 + floor_work
+
+
 def _right(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> int:
     """Padded column one past the rightmost core cell of the layout (``pad`` when empty)."""
     return max((c0 + k.bbox[1] for v in layout if v is not None for k, _, c0 in [v]), default=pad)
@@ -512,22 +580,36 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     engine0 = FeasibilityEngine(tray, pad0)
     best_key: tuple[float, ...] | None = None
     start0: Layout = []
+    pool0 = EnginePool(engine0)
+    best_build: list[int] = []
     for build in construction_orders(footprints, order, settings):
-        lay = construct(objs, build, rank, EnginePool(engine0), Compact())
+        lay = construct(objs, build, rank, pool0, Compact())
         key = layout_key(engine0, lay)
         if best_key is None or key < best_key:
-            best_key, start0 = key, lay
+            best_key, start0, best_build = key, lay, list(build)
+    stats = SearchStats()
+    assert best_key is not None
+    stats.start_used_length_mm = float(max(best_key[1] - pad0, 0)) * tray.mm_per_px  # the constructive start
+    order_work = 0.0
+    if ORDER_SHARE > 0 and len(footprints) > 1:
+        rng_o = np.random.default_rng([seed, 1])
+        cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
+        _, lay, order_work = _order_search(objs, best_build, rank, pool0, start0,
+                                           ORDER_SHARE * time_budget_s * WORK_PER_SECOND, rng_o, stats,
+                                           deadline=time.perf_counter() + ORDER_SHARE * cap0)
+        if layout_key(engine0, lay) < best_key:
+            start0 = lay
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
     full = FeasibilityEngine(tray, pad)
     start: Layout = [None if v is None else (v[0], v[1] + extra_pad, v[2] + extra_pad) for v in start0]
     t_start = time.perf_counter()
-    stats = SearchStats(start_used_length_mm=float(_right(start, pad) - pad) * tray.mm_per_px)
     rng = np.random.default_rng(seed)
     placeable = [i for i, o in enumerate(objs) if o.reason is None and o.kernels]
     best = list(start)
     if placeable and len(placeable) > 0:
         search = _Search(footprints, tray, settings, objs, rank, full, start, rng)
+        search.work = order_work
         budget = time_budget_s * WORK_PER_SECOND
         cap = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
         cur = list(start)

@@ -306,14 +306,30 @@ class EnginePool:
         return eng
 
 
+@dataclass
+class BuildState:
+    """What :func:`construct` has built after a prefix of its building order (to resume from)."""
+
+    prefix: tuple[int, ...]
+    layout: list[tuple[Kernel, int, int] | None]
+    cores: np.ndarray
+    used_hi: int
+    placed: list[int]
+
+
 def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[int, int],
-              engine: FeasibilityEngine | EnginePool, choose: Any) -> list[tuple[Kernel, int, int] | None]:
+              engine: FeasibilityEngine | EnginePool, choose: Any, resume: BuildState | None = None,
+              states: list[BuildState] | None = None) -> list[tuple[Kernel, int, int] | None]:
     """Place the objects in ``build`` order; ``rank[i]`` is object i's execution step.
 
     With an :class:`EnginePool` and the :class:`Compact` strategy each step first asks a crop of the tray just
     wide enough for the used length plus this object; the answer is kept only when it is provably the one the
     whole tray would give (every position outside the crop ends further right than the chosen one plus the
     strategy's tolerance), else the whole tray is asked.
+
+    ``resume``: a state recorded by an earlier call whose ``prefix`` starts ``build``: the steps of that prefix are
+    taken from it instead of being recomputed (the result is the same). ``states``: when given, the state after
+    every step is appended to it (for later calls to resume from).
 
     Returns, per object index, its (kernel, padded r0, padded c0), or None where it found no position.
     """
@@ -326,8 +342,17 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
     cores = np.zeros(full.grid_shape, dtype=bool)
     used_hi = full.pad
     placed: list[int] = []
+    start = 0
+    if resume is not None:
+        assert tuple(build[: len(resume.prefix)]) == resume.prefix, "resume from a prefix of this building order"
+        layout, cores, used_hi, placed = list(resume.layout), resume.cores.copy(), resume.used_hi, list(resume.placed)
+        start = len(resume.prefix)
     tol = getattr(choose, "tol_px", None)
-    for i in build:
+    for step, i in enumerate(build):
+        if step < start:
+            continue
+        if states is not None and step > start:
+            states.append(BuildState(tuple(build[:step]), list(layout), cores.copy(), used_hi, list(placed)))
         o = objs[i]
         if o.reason or not o.kernels:
             continue
