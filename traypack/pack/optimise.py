@@ -10,25 +10,31 @@ Objective (smaller is better, compared lexicographically; see docs/density.md):
 2. the used length along x from the origin side (mm, the rightmost footprint cell),
 3. minus the area of the largest free axis-aligned rectangle (mm²).
 
-Search (ruin and recreate over a fixed tray state, in the spirit of sparrow's strip-length reduction):
+Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUIN_SHARE``, then the rest):
 - the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
   so the result is never worse than it;
-- a *compress* move sets the strip limit one cell below the current used length, removes every object that
-  reaches past it (plus up to two random others) and re-inserts them in a random order with a fast version of
-  the Compact strategy (smallest used length, then contact with walls and neighbours), under the limit;
-- an *explore* move removes 1-3 random objects and re-inserts them under the current length; it is kept when
-  the sum of squared right edges (a proxy that pushes everything toward x = 0) does not grow by more than a
-  decaying threshold;
-- a *refine* move re-inserts one object with its yaw perturbed by a few degrees (finer than the planner's
-  ``--rotations`` steps) and at half-cell sub-pixel offsets, rasterised on demand.
-Objects can be (re)inserted in any build order: each insertion keeps the finger clearance of the execution
-order (its fingers avoid objects executed earlier, and it stays off the fingers of objects executed later),
-exactly like :func:`traypack.pack.planner.construct`. Every improvement is re-verified on the full tray with
-the exact feasibility test and with the independent raster check :func:`traypack.pack.validate.check_plan`.
+- *order search* (:func:`_order_search`): local search over the building order (swap two objects, or move one),
+  each order decoded by the constructive planner itself (every yaw, coarse-bound pruning, the Compact choice),
+  resumed from the first step the move changed; the best layout becomes the start of the next phases;
+- *ruin and recreate*, moves of three kinds:
+  - a *compress* move sets the strip limit one cell below the current used length, removes every object that
+    reaches past it (plus up to two random others) and re-inserts them in a random order with a fast version of
+    the Compact strategy (smallest used length, then contact with walls and neighbours), under the limit;
+  - an *explore* move removes 1-3 random objects and re-inserts them under the current length; it is kept when
+    the sum of squared right edges (a proxy that pushes everything toward x = 0) does not grow by more than a
+    decaying threshold;
+  - a *refine* move re-inserts one object with its yaw perturbed by a few degrees (finer than the planner's
+    ``--rotations`` steps) and at half-cell sub-pixel offsets, rasterised on demand.
+  Objects can be (re)inserted in any build order: each insertion keeps the finger clearance of the execution
+  order (its fingers avoid objects executed earlier, and it stays off the fingers of objects executed later),
+  exactly like :func:`traypack.pack.planner.construct`. Every improvement is re-verified on the full tray with
+  the exact feasibility test and with the independent raster check :func:`traypack.pack.validate.check_plan`;
+- *strip-length reduction* (:class:`_Separator`, the rest of the budget).
 
 Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
 (``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
-spectrum costs the number of cells of its DFT grid), so the plan is a function of (footprints, tray, settings,
+spectrum costs the number of cells of its DFT grid; a query of the order search, whose decoding also pays for
+kernel spectra and the strategy, costs ``QUERY_WORK`` times its cells), so the plan is a function of (footprints, tray, settings,
 budget, seed) alone, on any machine. A wall-clock safety cap (``wall_cap_s``, default 3 x budget + 2 s) stops a
 run on a much slower machine early; the plan then records ``"stopped_by": "clock"`` and is only as
 deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
@@ -462,11 +468,16 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     """
     full = pool.full
     w0 = _pool_work(pool)
-    cur, cur_lay = list(build0), layout0
+    objs_all = objs
+    objs = _coarser_yaws(objs)  # twice the moves for the same work; measured no worse on the YCB sets
+    cur = list(build0)
     cur_states: list[BuildState] = []
-    construct(objs, cur, rank, pool, Compact(), states=cur_states)
+    choose = Compact()  # one instance: its per-kernel caches serve every decoding
+    cur_lay = construct(objs, cur, rank, pool, choose, states=cur_states)
     cur_key = layout_key(full, cur_lay)
-    best, best_lay, best_key = list(cur), cur_lay, cur_key
+    best, best_lay, best_key = list(build0), layout0, layout_key(full, layout0)
+    if cur_key < best_key:
+        best, best_lay, best_key = list(cur), cur_lay, cur_key
     n = len(cur)
     seen = {tuple(cur)}
     every = math.factorial(n) if n <= 8 else math.inf
@@ -490,14 +501,33 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         first = next(p for p in range(n) if cand[p] != cur[p])
         resume = next((st for st in cur_states if len(st.prefix) == first), None)
         states: list[BuildState] = [] if resume is None else [st for st in cur_states if len(st.prefix) <= first]
-        lay = construct(objs, cand, rank, pool, Compact(), resume=resume, states=states)
+        lay = construct(objs, cand, rank, pool, choose, resume=resume, states=states)
         key = layout_key(full, lay)
         if key <= cur_key or (key[0] == cur_key[0] and key[1] <= cur_key[1] + 2 and rng.random() < 0.1):
             cur, cur_lay, cur_key, cur_states = cand, lay, key, states
             if key < best_key:
                 best, best_lay, best_key = list(cand), lay, key
                 stats.improvements += 1
+    if best != build0:  # the best order decoded again with every yaw: kept when it is better still
+        lay = construct(objs_all, best, rank, pool, Compact())
+        if layout_key(full, lay) < best_key:
+            best_lay = lay
     return best, best_lay, _pool_work(pool) - w0 + floor_work
+
+
+def _coarser_yaws(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
+    """The objects with every other yaw step of their kernels (yaws that are multiples of twice the smallest
+    step), for the order search; objects with few kernels keep them all."""
+    out = []
+    for o in objs:
+        ys = sorted({round(k.yaw_deg % 360.0, 6) for k in o.kernels})
+        if len(o.kernels) < 4 or len(ys) < 2:
+            out.append(o)
+            continue
+        step = min(b - a for a, b in zip(ys, ys[1:]))
+        keep = [k for k in o.kernels if abs(((k.yaw_deg - ys[0]) / (2 * step)) - round((k.yaw_deg - ys[0]) / (2 * step))) < 1e-6]
+        out.append(ObjectKernels(o.footprint, keep or list(o.kernels), o.reason, o.grasp_deg))
+    return out
 
 
 def _right(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> int:
