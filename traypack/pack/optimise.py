@@ -75,9 +75,9 @@ from traypack.pack.tray import Tray
 from traypack.pack.validate import check_plan
 from traypack.plan import Plan
 
-#: DFT-grid cells processed per second of budget (calibrated on the 2-core development machine so that a
+#: DFT-grid cells processed per second of budget (calibrated on the 2-core development machine, quiet, so that a
 #: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
-WORK_PER_SECOND = 1.6e7
+WORK_PER_SECOND = 2.0e7
 
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
