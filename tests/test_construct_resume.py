@@ -1,0 +1,76 @@
+"""Resuming a construction from a recorded prefix gives the layout a construction from scratch gives, and the
+optimiser's order search never returns a layout worse than its start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.test_feasibility import random_blob
+from traypack.footprint import Footprint
+from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.hand import Hand
+from traypack.pack.optimise import SearchStats, _order_search
+from traypack.pack.planner import (
+    BuildState, EnginePool, PackSettings, build_kernels, construct, execution_order, layout_key, pad_for,
+)
+from traypack.pack.raster import yaws
+from traypack.pack.strategies import Compact
+from traypack.pack.tray import Tray
+
+
+def _cells(lay):
+    return [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in lay]
+
+
+def _setup(seed: int, hand: Hand | None):
+    rng = np.random.default_rng(seed)
+    fps = [Footprint(f"o{i}", random_blob(rng, int(rng.integers(25, 60))), 1.0, float(rng.integers(20, 200)))
+           for i in range(6)]
+    tray = Tray(260.0, 200.0)
+    settings = PackSettings(hand=hand)
+    objs = [build_kernels(fp, tray, settings, yaws(8)) for fp in fps]
+    order = execution_order(fps, "height")
+    rank = {i: r for r, i in enumerate(order)}
+    pool = EnginePool(FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels])))
+    return rng, fps, objs, rank, pool
+
+
+@pytest.mark.parametrize("seed,hand", [(0, None), (1, Hand("t", 20.0, 8.0, 80.0)), (2, None)])
+def test_resumed_construction_equals_construction_from_scratch(seed: int, hand: Hand | None) -> None:
+    rng, fps, objs, rank, pool = _setup(seed, hand)
+    first = [int(i) for i in rng.permutation(len(fps))]
+    states: list[BuildState] = []
+    construct(objs, first, rank, pool, Compact(), states=states)
+    assert [len(s.prefix) for s in states] == list(range(1, len(first)))
+    for st in states:
+        cut = len(st.prefix)
+        tail = [int(i) for i in rng.permutation(first[cut:])]
+        other = first[:cut] + tail
+        resumed = construct(objs, other, rank, pool, Compact(), resume=st)
+        scratch = construct(objs, other, rank, pool, Compact())
+        assert _cells(resumed) == _cells(scratch)
+
+
+def test_resume_refuses_a_state_of_another_prefix() -> None:
+    rng, fps, objs, rank, pool = _setup(3, None)
+    states: list[BuildState] = []
+    construct(objs, [0, 1, 2, 3, 4, 5], rank, pool, Compact(), states=states)
+    with pytest.raises(AssertionError):
+        construct(objs, [1, 0, 2, 3, 4, 5], rank, pool, Compact(), resume=states[0])
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_order_search_is_never_worse_than_its_start_and_repeatable(seed: int) -> None:
+    rng, fps, objs, rank, pool = _setup(seed, Hand("t", 20.0, 8.0, 80.0))
+    start_order = sorted(range(len(fps)), key=lambda i: -fps[i].area_mm2)
+    start = construct(objs, start_order, rank, pool, Compact())
+    results = []
+    for _ in range(2):
+        order, lay, work = _order_search(objs, start_order, rank, pool, start, 3e6, np.random.default_rng(seed),
+                                         SearchStats())
+        assert layout_key(pool.full, lay) <= layout_key(pool.full, start)
+        assert work > 0
+        assert sorted(order) == sorted(start_order)
+        results.append(_cells(lay))
+    assert results[0] == results[1]
