@@ -94,10 +94,19 @@ def sample_footprint(fp: Footprint, yaw_deg: float, res: float, col_mm: np.ndarr
     ring = cv2.dilate(out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~out
     rr, cc = nonzero2d(ring)
     if rr.size:
-        # the four diagonal offsets of every ring cell, tested in one call: (4, n)
         e = eps * res
-        dx = col_mm[0, cc][None, :] + np.array([e, e, -e, -e])[:, None]
-        dy = row_mm[rr, 0][None, :] + np.array([e, -e, e, -e])[:, None]
+        x0, y0 = col_mm[0, cc], row_mm[rr, 0]
+        # An offset moves the source point by at most m pixels along u and along v: a cell whose centre lies
+        # farther than m from every pixel edge maps all its offsets into the pixel of its centre, which the
+        # warp got right (it errs only within ~1/1000 pixel of an edge): only the others are tested.
+        m = e / s * (abs(r_inv[0, 0]) + abs(r_inv[0, 1])) + 1e-6
+        uc = cu + (r_inv[0, 0] * x0 + r_inv[0, 1] * y0) / s
+        vc = cv - (r_inv[1, 0] * x0 + r_inv[1, 1] * y0) / s
+        near = (np.abs(uc - np.rint(uc)) <= m) | (np.abs(vc - np.rint(vc)) <= m)
+        rr, cc, x0, y0 = rr[near], cc[near], x0[near], y0[near]
+        # the four diagonal offsets of every remaining ring cell, tested in one call: (4, n)
+        dx = x0[None, :] + np.array([e, e, -e, -e])[:, None]
+        dy = y0[None, :] + np.array([e, -e, e, -e])[:, None]
         extra = test(dx, dy).any(axis=0)
         out[rr[extra], cc[extra]] = True
     return out
