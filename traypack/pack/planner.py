@@ -322,10 +322,11 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
               states: list[BuildState] | None = None) -> list[tuple[Kernel, int, int] | None]:
     """Place the objects in ``build`` order; ``rank[i]`` is object i's execution step.
 
-    With an :class:`EnginePool` and the :class:`Compact` strategy each step first asks a crop of the tray just
-    wide enough for the used length plus this object; the answer is kept only when it is provably the one the
-    whole tray would give (every position outside the crop ends further right than the chosen one plus the
-    strategy's tolerance), else the whole tray is asked.
+    With an :class:`EnginePool` and the :class:`Compact` strategy each step first bounds every yaw's reach on
+    the pool's coarse grid (:mod:`traypack.pack.coarse`; yaws that cannot be chosen are never asked exactly),
+    then asks a crop of the tray just wide enough for the best bound (or the used length plus this object);
+    the answer is kept only when it is provably the one the whole tray would give (every position outside the
+    crop ends further right than the chosen one plus the strategy's tolerance), else the whole tray is asked.
 
     ``resume``: a state recorded by an earlier call whose ``prefix`` starts ``build``: the steps of that prefix are
     taken from it instead of being recomputed (the result is the same). ``states``: when given, the state after
