@@ -17,7 +17,7 @@
    (constructive, then the 1 s optimiser whenever the constructive plan leaves one out: the optimiser never
    places fewer), first-fit, fixed-slots, sparrow (1 s, searched around the default's capacity).
 4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / ROWS`` units per cell
-   (ROWS = 200 by default) and each polygon's mask covering every pixel the polygon touches (conservative);
+   (ROWS = 400 by default, `--rows`) and each polygon's mask covering every pixel the polygon touches (conservative);
    density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
    sparrow's published median (README there).
 Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread.
@@ -266,7 +266,7 @@ def main() -> None:
                     help="run only these parts (repeatable); default: seven, curve, capacity")
     ap.add_argument("--draws", type=int, default=50, help="capacity draws (seeds 1000..1000+draws-1)")
     ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
-    ap.add_argument("--rows", type=int, default=200, help="ESICUP raster cells across the strip")
+    ap.add_argument("--rows", type=int, default=400, help="ESICUP raster cells across the strip")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     args = ap.parse_args()
