@@ -71,6 +71,12 @@ def main() -> None:
           f"speed-up {t_slow / t_fast:7.0f}x (target >= 100x) | same result: {same}")
 
     print("2. full default plan, 7 YCB objects, 24 rotations, 1 mm/px, one core")
+    # this shared VM's speed drifts by up to ~1.7x over hours: a fixed DFT workload timed in the same run says how
+    # fast the machine is right now (0.30 ms on the development machine at its usual speed)
+    ref_buf = np.zeros((360, 432), np.float32)  # the DFT grid of the 7-object plan's whole tray
+    t_ref = best_of(lambda: cv2.dft(ref_buf), 50)
+    print(f"   machine speed now: one 360x432 real DFT takes {t_ref * 1e3:.3f} ms "
+          "(0.30 ms measured on the development machine in a fast period, 0.52 ms in a slow one)")
     for hand, label in ((HSR, "hand hsr"), (None, "hand none")):
         s = PackSettings(hand=hand)
         times = []
@@ -79,7 +85,8 @@ def main() -> None:
             plan = plan_objects(fps, tray, s)
             times.append(time.perf_counter() - t)
         print(f"   {label:9s}: best {min(times) * 1e3:6.0f} ms, median {statistics.median(times) * 1e3:6.0f} ms "
-              f"(target <= 150 ms); {plan.timing_ms['feasibility_queries']} feasibility queries")
+              f"(target <= 150 ms) = {min(times) / t_ref:4.0f} reference DFTs; "
+              f"{plan.timing_ms['feasibility_queries']} feasibility queries")
 
     print("3. density, same 7 objects, 290-mm-wide tray: used length along x (mm)")
     print(f"   {'strategy':12s} {'hand none':>10s} {'hand hsr':>10s}")
