@@ -25,6 +25,7 @@ import numpy as np
 
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.raster import Kernel
+from traypack.pack.spectra import KernelSpectra, real_spectrum
 
 
 def _box_min(img: np.ndarray, f: int) -> np.ndarray:
@@ -73,26 +74,17 @@ class CoarseBound:
         # one spare row and column: a coarse kernel may spill one cell past the grid (see coarse_kernel)
         self.dft_shape = (cv2.getOptimalDFTSize(self.shape[0] + 1), cv2.getOptimalDFTSize(self.shape[1] + 1))
         self._walls_spec = None if engine.tray.walls_are_box else self._spectrum(coarse_grid(engine.walls, self.f))
-        self._spec: dict[tuple[int, str], np.ndarray] = {}
-        self._keep: list[Kernel] = []
+        self._kspectra = KernelSpectra(self.dft_shape, transform=lambda a: coarse_kernel(a, self.f))
         self._blk_spec: np.ndarray | None = None
         self._earlier_spec: np.ndarray | None = None
         self._split = False
         self.queries = 0
 
     def _spectrum(self, grid: np.ndarray) -> np.ndarray:
-        buf = np.zeros(self.dft_shape, dtype=np.float32)
-        buf[: grid.shape[0], : grid.shape[1]] = grid
-        return cv2.dft(buf, nonzeroRows=int(grid.shape[0]))
+        return real_spectrum(grid, self.dft_shape)
 
     def _kspec(self, k: Kernel, part: str) -> np.ndarray:
-        key = (id(k), part)
-        s = self._spec.get(key)
-        if s is None:
-            s = self._spectrum(coarse_kernel(getattr(k, part), self.f))
-            self._spec[key] = s
-            self._keep.append(k)
-        return s
+        return self._kspectra.get(k, part)
 
     def set_state(self, objects: np.ndarray, earlier: np.ndarray | None = None,
                   later_fingers: np.ndarray | None = None) -> None:

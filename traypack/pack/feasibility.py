@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from traypack.pack.raster import Kernel
+from traypack.pack.spectra import KernelSpectra, real_spectrum
 from traypack.pack.tray import Tray
 
 
@@ -68,9 +69,8 @@ class FeasibilityEngine:
         ys = np.flatnonzero(usable.any(axis=1))
         # bounding box of the usable floor in padded coordinates (half-open), clipped to the crop
         self.usable_box = (int(xs.min()) + p, min(self.cols, int(xs.max()) + 1 + p), int(ys.min()) + p, int(ys.max()) + 1 + p)
+        self._kspectra = KernelSpectra(self.dft_shape)
         self._walls_spec = None if tray.walls_are_box else self._spectrum(self.walls)
-        self._spec_cache: dict[tuple[int, str], np.ndarray] = {}
-        self._keep: list[Kernel] = []
         self.objects = np.zeros(self.grid_shape, dtype=bool)
         self._obj_spec: np.ndarray | None = None
         self._earlier_spec: np.ndarray | None = None
@@ -82,19 +82,11 @@ class FeasibilityEngine:
 
     # -- spectra ---------------------------------------------------------------------------------------------
     def _spectrum(self, grid: np.ndarray) -> np.ndarray:
-        buf = np.zeros(self.dft_shape, dtype=np.float32)
-        buf[: grid.shape[0], : grid.shape[1]] = grid
-        return cv2.dft(buf, nonzeroRows=int(grid.shape[0]))
+        return real_spectrum(grid, self.dft_shape)
 
     def _kspec(self, k: Kernel, part: str) -> np.ndarray:
         """Cached spectrum of one part ("hit", "body", "core", "fingers") of kernel ``k``."""
-        key = (id(k), part)
-        spec = self._spec_cache.get(key)
-        if spec is None:
-            spec = self._spectrum(getattr(k, part))
-            self._spec_cache[key] = spec
-            self._keep.append(k)  # keep the kernel alive so its id() stays unique
-        return spec
+        return self._kspectra.get(k, part)
 
     # -- state -------------------------------------------------------------------------------------------------
     def _padded(self, grid: np.ndarray | None) -> np.ndarray:

@@ -70,7 +70,8 @@ from traypack.pack.planner import (
     plan_objects,
 )
 from traypack.pack.raster import Kernel, rasterise, yaws
-from traypack.pack.strategies import Compact
+from traypack.pack.spectra import KernelSpectra, real_spectrum
+from traypack.pack.strategies import Compact, contact_ring
 from traypack.pack.tray import Tray
 from traypack.pack.validate import check_plan
 from traypack.plan import Plan
@@ -106,13 +107,6 @@ class SearchStats:
     stopped_by: str = "work"
     start_used_length_mm: float = 0.0
     rejected_by_check: int = 0
-
-
-def _spec(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Real DFT (OpenCV CCS packing) of a bool/float grid zero-padded to ``shape``."""
-    buf = np.zeros(shape, dtype=np.float32)
-    buf[: grid.shape[0], : grid.shape[1]] = grid
-    return cv2.dft(buf, nonzeroRows=int(grid.shape[0]))
 
 
 def rasterise_offset(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm: np.ndarray | None,
@@ -152,8 +146,8 @@ class _Search:
         self.base = self.engine._padded(ctray.occupied_grid())
         self.work = 0.0
         self.cell_cost = float(self.engine.dft_shape[0] * self.engine.dft_shape[1])
-        self._ring_spec: dict[int, np.ndarray] = {}
-        self._keep: list[Kernel] = []
+        self._rings = KernelSpectra(self.engine.dft_shape, transform=contact_ring)
+        self._ring_cells: dict[int, int] = {}
         self.extra: dict[tuple[int, float, float, float], Kernel] = {}
         self.fingers_mm: dict[int, np.ndarray | None] = {}
         for i, o in enumerate(objs):
@@ -163,14 +157,12 @@ class _Search:
                 self.fingers_mm[i] = None
 
     # -- spectra ---------------------------------------------------------------------------------------------
-    def ring_spec(self, k: Kernel) -> np.ndarray:
-        s = self._ring_spec.get(id(k))
-        if s is None:
-            ring = cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core
-            s = _spec(ring, self.engine.dft_shape)
-            self._ring_spec[id(k)] = s
-            self._keep.append(k)
-        return s
+    def ring_spec(self, k: Kernel) -> tuple[np.ndarray, int]:
+        """Spectrum of kernel ``k``'s contact ring (:func:`traypack.pack.strategies.contact_ring`), and its cells."""
+        n = self._ring_cells.get(id(k))
+        if n is None:
+            n = self._ring_cells[id(k)] = int(np.count_nonzero(contact_ring(k.core)))
+        return self._rings.get(k, "core"), n
 
     def kernel_variant(self, i: int, yaw: float, dx: float, dy: float) -> Kernel:
         """Object ``i`` at ``yaw`` with sub-cell centroid offset (dx, dy), rasterised once and cached."""
@@ -243,15 +235,15 @@ class _Search:
         for f, m in cands:
             k = f.kernel
             if occ_spec is None:
-                occ_spec = _spec(eng.objects | eng.walls, eng.dft_shape)
+                occ_spec = real_spectrum(eng.objects | eng.walls, eng.dft_shape)
                 self.work += self.cell_cost
-            prod = cv2.mulSpectrums(occ_spec, self.ring_spec(k), 0, conjB=True)
+            ring_spec, ring_cells = self.ring_spec(k)
+            prod = cv2.mulSpectrums(occ_spec, ring_spec, 0, conjB=True)
             corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
             self.work += self.cell_cost
             nr, nc = f.ok.shape
             contact = corr[f.r_off : f.r_off + nr, f.c_off : f.c_off + nc]
-            n_ring = max(1.0, float(np.count_nonzero(
-                cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core)))
+            n_ring = max(1.0, float(ring_cells))
             c0s = np.arange(nc) + f.c_off
             r0s = np.arange(nr) + f.r_off
             right_s = c0s + k.bbox[1]
@@ -294,19 +286,15 @@ class _Separator:
         self.placeable = placeable
         self.rank = search.rank
         self.w: dict[tuple[int, int], float] = {}
-        self._specs: dict[tuple[int, str], np.ndarray] = {}
-        self._keep: list[Kernel] = []
+        self._specs = KernelSpectra(self.eng.dft_shape)
         self.base = search.base.astype(np.float32)
-        self.walls_spec = None if self.eng.tray.walls_are_box else _spec(self.eng.walls, self.eng.dft_shape)
+        self.walls_spec = None if self.eng.tray.walls_are_box else real_spectrum(self.eng.walls, self.eng.dft_shape)
 
     def spec(self, k: Kernel, part: str) -> np.ndarray:
-        key = (id(k), part)
-        v = self._specs.get(key)
-        if v is None:
-            v = _spec(getattr(k, part), self.eng.dft_shape)
-            self._specs[key] = v
-            self._keep.append(k)
-            self.s.work += self.s.cell_cost
+        n = self._specs.computed
+        v = self._specs.get(k, part)
+        if self._specs.computed > n:
+            self.s.work += self.s.cell_cost  # a new spectrum costs one DFT's work
         return v
 
     @staticmethod
@@ -369,8 +357,8 @@ class _Separator:
             else:
                 win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
                 gl[win] = gl[win] + np.float32(w) * k.hit
-        se = _spec(ge, eng.dft_shape)
-        sl = _spec(gl, eng.dft_shape)
+        se = real_spectrum(ge, eng.dft_shape)
+        sl = real_spectrum(gl, eng.dft_shape)
         self.s.work += 2 * self.s.cell_cost
         cur = lay[i]
         assert cur is not None

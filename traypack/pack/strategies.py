@@ -65,9 +65,10 @@ class PackState:
     used_hi: int  # padded column one past the rightmost occupied cell of placed objects (pad if none)
 
 
-def _ring(k: Kernel) -> np.ndarray:
-    ring = cv2.dilate(k.core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~k.core
-    return ring
+def contact_ring(core: np.ndarray) -> np.ndarray:
+    """The cells just outside a footprint: bool (kh, kw), ``core`` dilated by one cell (8-neighbourhood) minus
+    ``core``. Contact with walls and neighbours is counted on these cells."""
+    return cv2.dilate(core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~core
 
 
 class Compact:
@@ -81,7 +82,7 @@ class Compact:
         key = id(k)
         v = self._rings.get(key)
         if v is None:
-            ring = _ring(k)
+            ring = contact_ring(k.core)
             rr, cc = nonzero2d(ring)
             v = (rr, cc, ring, int(rr.size))
             self._rings[key] = v
