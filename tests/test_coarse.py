@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_feasibility import random_blob
+from tests.test_feasibility import blob_scene, random_blob
 from traypack.footprint import Footprint
 from traypack.pack.coarse import CoarseBound, coarse_grid, coarse_kernel
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
-from traypack.pack.planner import EnginePool, PackSettings, build_kernels, construct, execution_order, pad_for
+from traypack.pack.planner import EnginePool, PackSettings, build_kernels, construct, pad_for
 from traypack.pack.raster import yaws
 from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
@@ -83,17 +83,11 @@ def test_bound_is_below_every_exact_position(seed: int) -> None:
 @pytest.mark.parametrize("hand", [None, Hand()])
 def test_pruned_construction_equals_unpruned(hand: Hand | None) -> None:
     """The planner with the coarse bound builds the same layout as asking every yaw exactly."""
-    rng = np.random.default_rng(5)
-    fps = [Footprint(f"o{i}", random_blob(rng, int(rng.integers(30, 70))), 1.0, float(rng.integers(20, 200)))
-           for i in range(6)]
     tray = Tray(370.0, 290.0)
-    settings = PackSettings(hand=hand)
-    objs = [build_kernels(fp, tray, settings, yaws(12)) for fp in fps]
-    order = execution_order(fps, "height")
-    rank = {i: r for r, i in enumerate(order)}
-    build = sorted(order, key=lambda i: -fps[i].area_mm2)
-    full = FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels]))
-    pruned = construct(objs, build, rank, EnginePool(full), Compact())
+    _, fps, objs, rank, pool0 = blob_scene(5, hand, tray, (30, 70), 12)
+    build = sorted(rank, key=lambda i: (-fps[i].area_mm2, rank[i]))
+    full = pool0.full
+    pruned = construct(objs, build, rank, pool0, Compact())
 
     class NoBound:  # the coarse bound replaced by "every kernel may reach the tray's start"
         f = 1

@@ -6,15 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_feasibility import random_blob
-from traypack.footprint import Footprint
-from traypack.pack.feasibility import FeasibilityEngine
+from tests.test_feasibility import blob_scene
 from traypack.pack.hand import Hand
 from traypack.pack.optimise import SearchStats, _order_search
-from traypack.pack.planner import (
-    BuildState, EnginePool, PackSettings, build_kernels, construct, execution_order, layout_key, pad_for,
-)
-from traypack.pack.raster import yaws
+from traypack.pack.planner import BuildState, construct, layout_key
 from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
 
@@ -24,16 +19,7 @@ def _cells(lay):
 
 
 def _setup(seed: int, hand: Hand | None):
-    rng = np.random.default_rng(seed)
-    fps = [Footprint(f"o{i}", random_blob(rng, int(rng.integers(25, 60))), 1.0, float(rng.integers(20, 200)))
-           for i in range(6)]
-    tray = Tray(260.0, 200.0)
-    settings = PackSettings(hand=hand)
-    objs = [build_kernels(fp, tray, settings, yaws(8)) for fp in fps]
-    order = execution_order(fps, "height")
-    rank = {i: r for r, i in enumerate(order)}
-    pool = EnginePool(FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels])))
-    return rng, fps, objs, rank, pool
+    return blob_scene(seed, hand, Tray(260.0, 200.0), (25, 60), 8)
 
 
 @pytest.mark.parametrize("seed,hand", [(0, None), (1, Hand("t", 20.0, 8.0, 80.0)), (2, None)])

@@ -24,6 +24,22 @@ def random_blob(rng: np.random.Generator, size: int) -> np.ndarray:
     return m
 
 
+def blob_scene(seed: int, hand: Hand | None, tray: Tray, sizes: tuple[int, int], rotations: int, n: int = 6):
+    """``n`` random blobs (1 mm/px, heights 20-200 mm) with their kernels on ``tray``: (rng, footprints, kernels
+    per object, execution rank per object, an EnginePool on the whole tray)."""
+    from traypack.pack.planner import EnginePool, PackSettings, build_kernels, execution_order
+    from traypack.pack.raster import yaws
+
+    rng = np.random.default_rng(seed)
+    fps = [Footprint(f"o{i}", random_blob(rng, int(rng.integers(*sizes))), 1.0, float(rng.integers(20, 200)))
+           for i in range(n)]
+    settings = PackSettings(hand=hand)
+    objs = [build_kernels(fp, tray, settings, yaws(rotations)) for fp in fps]
+    rank = {i: r for r, i in enumerate(execution_order(fps, "height"))}
+    pool = EnginePool(FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels])))
+    return rng, fps, objs, rank, pool
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_engine_matches_naive_scan(seed: int) -> None:
     rng = np.random.default_rng(seed)
