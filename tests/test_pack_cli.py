@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from tests.conftest import GOLDEN, REPO, db_fingerprint, rect_mask, write_mask_png
+from tests.conftest import GOLDEN, REPO, db_fingerprint, rect_mask
 from traypack.db import MaskDB, import_folder
 from traypack.plan import read_plan
 
