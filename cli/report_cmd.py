@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -16,7 +15,7 @@ import typer
 from cli.common import DbOption, handles_bad_input
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
-from traypack.plan import Plan, read_plan
+from traypack.plan import Plan, read_json_file, read_plan
 
 
 def register(app: typer.Typer) -> None:
@@ -147,12 +146,8 @@ def report(
         photos = [read_photo(p) for p in photos_in]
     poses_doc = None
     if poses is not None:
-        if not poses.is_file():
-            raise BadInput(f"no poses file {poses}", "pass a poses.json written by `traypack localize`")
-        try:
-            poses_doc = json.loads(poses.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise BadInput(f"{poses} is not valid JSON", "pass a poses.json written by `traypack localize`") from exc
+        fix = "pass a poses.json written by `traypack localize`"
+        poses_doc = read_json_file(poses, "poses", fix, fix)
 
     rep = Report("traypack report", fps, subtitle=", ".join(lbl for lbl, _ in plans) or f"comparison of {len(names)} objects")
     if compare:

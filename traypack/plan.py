@@ -130,13 +130,20 @@ def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
     write_atomic(path, dumps_plan(plan))
 
 
-def read_plan(path: str | os.PathLike[str]) -> Plan:
-    """Read plan.json; a missing or malformed file is bad input."""
+def read_json_file(path: str | os.PathLike[str], what: str, missing_fix: str, invalid_fix: str) -> Any:
+    """The parsed JSON document at ``path``; a missing file or one that is not UTF-8 JSON is bad input, with
+    ``what`` naming the file ("plan", "poses") and the two fixes to suggest."""
     p = Path(path)
     if not p.is_file():
-        raise BadInput(f"no plan file {p}", "write one with `traypack pack ... --out plan.json`")
+        raise BadInput(f"no {what} file {p}", missing_fix)
     try:
-        d = json.loads(p.read_text(encoding="utf-8"))
+        return json.loads(p.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p} is not valid JSON ({exc})", "pass a plan.json written by `traypack pack`") from exc
+        raise BadInput(f"{p} is not valid JSON ({exc})", invalid_fix) from exc
+
+
+def read_plan(path: str | os.PathLike[str]) -> Plan:
+    """Read plan.json; a missing or malformed file is bad input."""
+    d = read_json_file(path, "plan", "write one with `traypack pack ... --out plan.json`",
+                       "pass a plan.json written by `traypack pack`")
     return Plan.from_json(d)
