@@ -29,7 +29,7 @@ Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUI
   order (its fingers avoid objects executed earlier, and it stays off the fingers of objects executed later),
   exactly like :func:`traypack.pack.planner.construct`. Every improvement is re-verified on the full tray with
   the exact feasibility test and with the independent raster check :func:`traypack.pack.validate.check_plan`;
-- *strip-length reduction* (:class:`_Separator`, the rest of the budget).
+- *strip-length reduction* (:func:`_reduce_length` with :class:`traypack.pack.separator.Separator`, the rest of the budget).
 
 Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
 (``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
@@ -70,6 +70,7 @@ from traypack.pack.planner import (
     plan_objects,
 )
 from traypack.pack.raster import Kernel, rasterise, yaws
+from traypack.pack.separator import Separator
 from traypack.pack.spectra import KernelSpectra, real_spectrum
 from traypack.pack.strategies import Compact, contact_ring
 from traypack.pack.tray import Tray
@@ -266,173 +267,51 @@ class _Search:
 
 CONTACT_KERNELS = 4  # kernels per insertion whose contact map is computed (those reaching the shortest lengths)
 SEP_YAWS = 2  # random yaws tried per separator move, besides the current one
-BIG = 1.0e4  # overlap weight of pre-occupied cells and walls: never traded against objects
+SEP_WORK = 0.12  # work per DFT-grid cell of the separator's transforms (its bookkeeping included), see QUERY_WORK
+SHRINK_STEP = 0.01  # first strip-length reduction step, as a fraction of the used length
+DISRUPT_P = 0.5  # after a failed attempt, share of attempts that start from a disrupted layout
 
 
-class _Separator:
-    """sparrow's strip-length reduction on the raster: shrink the limit, push the objects past it inside
-    (overlaps appear), then move colliding objects one at a time to their least-overlap position (all positions
-    and sampled yaws at once, by DFT), with guided-local-search weights on pairs that keep overlapping, until
-    no overlap is left (feasible at the shorter length) or the attempt runs out of strikes.
+def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget: float, full: FeasibilityEngine,
+                   order: Sequence[int], rng: np.random.Generator, stats: SearchStats, t_start: float,
+                   cap: float) -> Layout:
+    """Strip-length reduction (the last phase): shrink the limit below the best feasible length, separate the
+    overlaps (:class:`traypack.pack.separator.Separator`), keep the layout when it is feasible (exact test);
+    after a failure halve the step (down to one cell) and, from then on, start every other attempt from a
+    disrupted copy (two objects swapped)."""
+    pad = search.pad
 
-    Overlap of a pair (e executed before l): cells of l's ``hit`` (body + fingers) on e's ``core``. A layout
-    with no overlap, inside the usable floor and off pre-occupied cells, is exactly feasible for the planner in
-    execution order (re-verified by the exact test before it is kept).
-    """
+    def charge(w: float) -> None:
+        search.work += SEP_WORK * w
 
-    def __init__(self, search: _Search, placeable: list[int]) -> None:
-        self.s = search
-        self.eng = search.engine
-        self.placeable = placeable
-        self.rank = search.rank
-        self.w: dict[tuple[int, int], float] = {}
-        self._specs = KernelSpectra(self.eng.dft_shape)
-        self.base = search.base.astype(np.float32)
-        self.walls_spec = None if self.eng.tray.walls_are_box else real_spectrum(self.eng.walls, self.eng.dft_shape)
+    sep = Separator(search.engine, search.base, [search.objs[i].kernels for i in range(len(search.objs))],
+                    search.rank, placeable, charge, yaw_samples=SEP_YAWS)
 
-    def spec(self, k: Kernel, part: str) -> np.ndarray:
-        n = self._specs.computed
-        v = self._specs.get(k, part)
-        if self._specs.computed > n:
-            self.s.work += self.s.cell_cost  # a new spectrum costs one DFT's work
-        return v
+    def out_of_work() -> bool:
+        return search.work >= budget or time.perf_counter() - t_start > cap
 
-    @staticmethod
-    def _window_overlap(a: tuple[Kernel, int, int], pa: str, b: tuple[Kernel, int, int], pb: str) -> int:
-        ka, ra, ca = a
-        kb, rb, cb = b
-        (ha, wa), (hb, wb) = ka.shape, kb.shape
-        r0, r1 = max(ra, rb), min(ra + ha, rb + hb)
-        c0, c1 = max(ca, cb), min(ca + wa, cb + wb)
-        if r1 <= r0 or c1 <= c0:
-            return 0
-        ga = getattr(ka, pa)[r0 - ra : r1 - ra, c0 - ca : c1 - ca]
-        gb = getattr(kb, pb)[r0 - rb : r1 - rb, c0 - cb : c1 - cb]
-        return int(np.count_nonzero(ga & gb))
-
-    def pair(self, lay: Layout, i: int, j: int) -> int:
-        e, l = (i, j) if self.rank[i] < self.rank[j] else (j, i)
-        return self._window_overlap(lay[l], "hit", lay[e], "core")  # type: ignore[arg-type]
-
-    def base_overlap(self, v: tuple[Kernel, int, int]) -> int:
-        k, r0, c0 = v
-        kh, kw = k.shape
-        return int(np.count_nonzero(self.s.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
-
-    def losses(self, lay: Layout) -> tuple[dict[int, float], dict[tuple[int, int], int], int]:
-        """Per-object weighted loss, the overlapping pairs (cells) and the total unweighted overlap."""
-        per = {i: 0.0 for i in self.placeable}
-        pairs: dict[tuple[int, int], int] = {}
-        total = 0
-        for a_i, i in enumerate(self.placeable):
-            b = self.base_overlap(lay[i])  # type: ignore[arg-type]
-            if b:
-                per[i] += BIG * b
-                total += b
-            for j in self.placeable[a_i + 1 :]:
-                o = self.pair(lay, i, j)
-                if o:
-                    pairs[(i, j)] = o
-                    w = self.w.get((i, j), 1.0)
-                    per[i] += w * o
-                    per[j] += w * o
-                    total += o
-        return per, pairs, total
-
-    def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
-        """Object ``i``'s least weighted-overlap position under ``limit`` (padded column, exclusive)."""
-        eng = self.eng
-        gs = eng.grid_shape
-        ge: np.ndarray = (self.base * BIG).astype(np.float32)
-        gl: np.ndarray = np.zeros(gs, dtype=np.float32)
-        for j in self.placeable:
-            if j == i:
-                continue
-            k, r0, c0 = lay[j]  # type: ignore[misc]
-            kh, kw = k.shape
-            w = self.w.get((min(i, j), max(i, j)), 1.0)
-            if self.rank[j] < self.rank[i]:
-                win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
-                ge[win] = ge[win] + np.float32(w) * k.core
-            else:
-                win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
-                gl[win] = gl[win] + np.float32(w) * k.hit
-        se = real_spectrum(ge, eng.dft_shape)
-        sl = real_spectrum(gl, eng.dft_shape)
-        self.s.work += 2 * self.s.cell_cost
-        cur = lay[i]
-        assert cur is not None
-        base = self.s.objs[i].kernels
-        kernels = [cur[0]] + [base[int(j)] for j in rng.choice(len(base), size=min(SEP_YAWS, len(base)), replace=False)
-                              if base[int(j)] is not cur[0]]
-        best: tuple[float, Kernel, int, int] | None = None
-        for k in kernels:
-            rng_ = eng.valid_range(k)
-            if rng_ is None:
-                continue
-            r_lo, r_hi, c_lo, c_hi = rng_
-            c_hi = min(c_hi, limit - k.bbox[1] + 1)
-            if c_hi <= c_lo:
-                continue
-            prod: np.ndarray = cv2.mulSpectrums(se, self.spec(k, "hit"), 0, conjB=True).astype(np.float32, copy=False)
-            prod += cv2.mulSpectrums(sl, self.spec(k, "core"), 0, conjB=True)
-            if self.walls_spec is not None:
-                prod += BIG * cv2.mulSpectrums(self.walls_spec, self.spec(k, "core"), 0, conjB=True)
-            corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
-            self.s.work += self.s.cell_cost
-            cost = np.maximum(corr[r_lo:r_hi, c_lo:c_hi], 0.0)
-            cost = np.where(cost < 0.5, 0.0, cost)
-            cols = np.arange(c_lo, c_hi) + k.bbox[1]
-            rows = np.arange(r_lo, r_hi) + k.bbox[3]
-            score = cost + 1e-3 * cols[None, :] - 1e-6 * rows[:, None]
-            j = int(np.argmin(score))
-            rr, cc = divmod(j, score.shape[1])
-            v = float(score[rr, cc])
-            if best is None or v < best[0]:
-                best = (v, k, r_lo + rr, c_lo + cc)
-        if best is None:
-            return cur
-        return best[1], int(best[2]), int(best[3])
-
-    def separate(self, lay: Layout, limit: int, rng: np.random.Generator, budget: float,
-                 strikes: int = 2, no_imprv: int = 12) -> tuple[Layout, bool]:
-        """Remove the overlaps of ``lay`` under ``limit``. Returns (layout, feasible)."""
-        self.w = {}
-        per, pairs, total = self.losses(lay)
-        best, best_total = list(lay), total
-        for _ in range(strikes):
-            lay = list(best)
-            stall = 0
-            while stall < no_imprv:
-                if best_total == 0:
-                    return best, True
-                if self.s.work >= budget:
-                    return best, False
-                per, pairs, total = self.losses(lay)
-                colliding = [i for i in self.placeable if per[i] > 0]
-                rng.shuffle(colliding)
-                for i in colliding:
-                    lay[i] = self.move(lay, i, limit, rng)
-                per, pairs, total = self.losses(lay)
-                for key in pairs:  # guided local search: pairs that still overlap weigh more
-                    self.w[key] = min(self.w.get(key, 1.0) * 1.3, 50.0)
-                if total < best_total:
-                    best, best_total, stall = list(lay), total, 0
-                else:
-                    stall += 1
-        return best, best_total == 0
-
-    def compress(self, lay: Layout, limit: int) -> Layout:
-        """Push every object reaching past ``limit`` left until it fits under it (overlaps allowed)."""
-        out = list(lay)
-        for i in self.placeable:
-            k, r0, c0 = out[i]  # type: ignore[misc]
-            over = c0 + k.bbox[1] - limit
-            if over > 0:
-                rng_ = self.eng.valid_range(k)
-                c_lo = rng_[2] if rng_ else c0 - over
-                out[i] = (k, r0, max(c_lo, c0 - over))
-        return out
+    feas = list(start)
+    length = _right(feas, pad)
+    step = max(1, int(round(SHRINK_STEP * (length - pad))))
+    fails = 0
+    while not out_of_work():
+        stats.moves += 1
+        target = length - step
+        src = sep.disrupt(feas, rng) if fails and rng.random() < DISRUPT_P else feas
+        trial = sep.shrink(src, target, rng)
+        if _right(trial, pad) > target:
+            break  # an object cannot move left of the target at all: no shorter layout exists
+        search.work += search.cell_cost  # every attempt costs work, so the loop always ends
+        res, ok = sep.separate(trial, target, rng, out_of_work)
+        if ok and _right(res, pad) <= target and _exact_ok(full, res, order):
+            feas, length = res, _right(res, pad)
+            stats.improvements += 1
+        else:
+            fails += 1
+            step = max(1, step // 2)
+    if time.perf_counter() - t_start > cap:
+        stats.stopped_by = "clock"
+    return feas
 
 
 def _pool_work(pool: EnginePool) -> float:
@@ -711,27 +590,7 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
             best, best_missing, best_proxy = list(cand), c_missing, c_proxy
             stats.improvements += 1
         if not best_missing and stats.stopped_by == "work":
-            sep = _Separator(search, placeable)
-            feas = list(best)
-            length = _right(feas, pad)
-            step = 1
-            while search.work < budget:
-                if time.perf_counter() - t_start > cap:
-                    stats.stopped_by = "clock"
-                    break
-                stats.moves += 1
-                target = length - step
-                trial = sep.compress(feas, target)
-                if _right(trial, pad) > target:
-                    break  # an object cannot move left of the target at all: no shorter layout exists
-                search.work += search.cell_cost  # every attempt costs work, so the loop always ends
-                res, ok = sep.separate(trial, target, rng, budget)
-                if ok and _right(res, pad) <= target and _exact_ok(full, res, order):
-                    feas, length = res, _right(res, pad)
-                    best = list(res)
-                    stats.improvements += 1
-                else:
-                    step = max(1, step // 2)
+            best = _reduce_length(search, placeable, best, budget, full, order, rng, stats, t_start, cap)
         stats.work = search.work
         if best is not start and layout_key(full, best) == layout_key(full, start) and \
                 _free_area(full, best) < _free_area(full, start):

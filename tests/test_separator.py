@@ -1,0 +1,123 @@
+"""The raster separator: its overlap is zero exactly when the exact engine accepts the pair, a separation that
+reports success leaves a layout the exact engine accepts in execution order, shrink and disrupt stay in range."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import disc_mask, rect_mask
+from traypack.footprint import Footprint
+from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.hand import Hand
+from traypack.pack.planner import PackSettings, build_kernels, pad_for
+from traypack.pack.raster import yaws
+from traypack.pack.separator import DEPTH_CAP, Separator, depth_weights
+from traypack.pack.tray import Tray
+
+HAND = Hand("t", 20.0, 8.0, 80.0)
+
+
+def _objects(hand: Hand | None, gap: float, tray: Tray) -> list:
+    fps = [Footprint("box", rect_mask(40, 26), 1.0, 10.0), Footprint("disc", disc_mask(30), 1.0, 20.0),
+           Footprint("slab", rect_mask(56, 14), 1.0, 30.0), Footprint("cube", rect_mask(22, 22), 1.0, 40.0)]
+    el = rect_mask(34, 34)
+    el[:17, :17] = False
+    fps.append(Footprint("ell", el, 1.0, 50.0))
+    s = PackSettings(hand=hand, gap_mm=gap, rotations=8)
+    return [build_kernels(fp, tray, s, yaws(8)) for fp in fps]
+
+
+def _separator(hand: Hand | None, gap: float, tray: Tray | None = None):
+    tray = tray or Tray(160.0, 120.0)
+    objs = _objects(hand, gap, tray)
+    pad = pad_for([k for o in objs for k in o.kernels])
+    eng = FeasibilityEngine(tray, pad)
+    base = eng._padded(tray.occupied_grid())
+    rank = {i: i for i in range(len(objs))}  # execution order = index order (heights ascend)
+    spent: list[float] = []
+    sep = Separator(eng, base, [o.kernels for o in objs], rank, list(range(len(objs))), spent.append)
+    return sep, eng, objs, spent
+
+
+def _accepted_in_order(eng: FeasibilityEngine, lay) -> bool:
+    """The exact engine's verdict on the whole layout, placed in execution (index) order."""
+    objects = eng._padded(eng.tray.occupied_grid())
+    for k, r0, c0 in lay:
+        eng.set_state(objects)
+        if not eng.fits_at(k, r0, c0):
+            return False
+        objects = objects.copy()
+        objects[r0 : r0 + k.shape[0], c0 : c0 + k.shape[1]] |= k.core
+    return True
+
+
+def test_depth_weights() -> None:
+    core = np.zeros((15, 21), bool)
+    core[2:13, 3:20] = True
+    w = depth_weights(core)
+    assert w.dtype == np.float32 and w.shape == core.shape
+    assert np.all(w[~core] == 0.0)
+    assert np.all(w[core] >= 1.0) and float(w.max()) <= DEPTH_CAP
+    assert w[2, 10] == 1.0 and w[7, 3] == 1.0  # outline cells weigh 1
+    assert w[7, 11] > w[4, 11] > w[2, 11]  # deeper cells weigh more
+
+
+@pytest.mark.parametrize("hand,gap", [(None, 0.0), (None, 2.0), (HAND, 0.0), (HAND, 2.0)])
+def test_pair_overlap_is_zero_exactly_when_the_exact_engine_accepts(hand, gap) -> None:
+    sep, eng, objs, _ = _separator(hand, gap)
+    rng = np.random.default_rng(int(gap) + (0 if hand is None else 10))
+    zero = nonzero = 0
+    for _ in range(300):
+        i, j = sorted(int(x) for x in rng.choice(len(objs), size=2, replace=False))
+        ki = objs[i].kernels[int(rng.integers(len(objs[i].kernels)))]
+        kj = objs[j].kernels[int(rng.integers(len(objs[j].kernels)))]
+        vi = sep.clamp((ki, int(rng.integers(0, 80)), int(rng.integers(0, 110))))
+        vj = sep.clamp((kj, vi[1] + int(rng.integers(-40, 41)), vi[2] + int(rng.integers(-50, 51))))
+        lay = [None] * len(objs)
+        lay[i], lay[j] = vi, vj
+        o = sep.pair(lay, i, j)
+        ok = _accepted_in_order(eng, [vi, vj])  # i executes before j
+        assert (o == 0.0) == ok, (i, j, vi[1:], vj[1:], o)
+        zero += ok
+        nonzero += not ok
+    assert zero > 20 and nonzero > 20  # both cases were exercised
+
+
+@pytest.mark.parametrize("hand,gap", [(None, 0.0), (None, 2.0), (HAND, 2.0)])
+def test_successful_separation_is_feasible_in_execution_order(hand, gap) -> None:
+    sep, eng, objs, spent = _separator(hand, gap)
+    p = eng.pad
+    # every object piled near the origin corner: heavy overlaps
+    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    assert sep.losses(lay)[2] > 0
+    limit = p + 150
+    rng = np.random.default_rng(0)
+    res, ok = sep.separate(lay, limit, rng, lambda: False, strikes=4, no_improve=20)
+    assert ok
+    assert sep.losses(res)[2] == 0
+    assert all(c0 + k.bbox[1] <= limit for k, _, c0 in res)
+    assert _accepted_in_order(eng, res)
+    assert spent and sum(spent) > 0  # the work of every transform was charged
+
+
+def test_shrink_and_disrupt_stay_in_range() -> None:
+    sep, eng, objs, _ = _separator(None, 0.0)
+    p = eng.pad
+    lay = [sep.clamp((o.kernels[0], p + 20 * (i % 2) + 5, p + 30 * i)) for i, o in enumerate(objs)]
+    right = max(c0 + k.bbox[1] for k, _, c0 in lay)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        limit = right - int(rng.integers(1, 20))
+        out = sep.shrink(lay, limit, rng)
+        assert all(c0 + k.bbox[1] <= limit for k, _, c0 in out)
+        for (k, r0, c0), (k2, r2, c2) in zip(lay, out):
+            assert k2 is k and r2 == r0 and c2 <= c0  # only moved left
+            r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
+            assert c_lo <= c2 < c_hi
+        d = sep.disrupt(lay, rng)
+        moved = [i for i, (a, b) in enumerate(zip(lay, d)) if a != b]
+        assert len(moved) <= 2
+        for k, r0, c0 in d:
+            r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
+            assert r_lo <= r0 < r_hi and c_lo <= c0 < c_hi

@@ -1,0 +1,296 @@
+"""Strip-length reduction by overlap minimisation on the raster: sparrow's separation, with DFT moves.
+
+A layout here is a list with one ``(kernel, r0, c0)`` per object (padded grid coordinates of the kernel's
+top-left cell, see :mod:`traypack.pack.feasibility`), or None for an object that is not placed.
+
+The separator shrinks the strip (a column limit along x, exclusive, padded), lets the objects overlap, and then
+removes the overlaps by moving colliding objects one at a time to their least weighted-overlap position. One
+move evaluates *every* position of the object at a few yaws at once (one inverse DFT per yaw of the weighted
+occupancy of the other objects), where sparrow samples positions. Pairs that keep overlapping weigh more
+(guided local search), so the search leaves local minima. A layout without overlap, inside the usable floor
+and off pre-occupied cells, is feasible for the planner in execution order; the caller re-verifies it with
+the exact test before keeping it.
+
+Overlap of a pair (e executed before l): the cells of l's ``hit`` (body + fingers) on e's ``core``, each cell
+weighted by how deep it lies inside e's core (1 on its outline, growing by ``DEPTH_SLOPE`` per cell inward, up to
+``DEPTH_CAP``): a move prefers shallow overlaps, which later moves can remove, to deep ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from traypack.pack.raster import Kernel
+from traypack.pack.spectra import KernelSpectra, real_spectrum
+
+Layout = list[tuple[Kernel, int, int] | None]
+
+BIG = 1.0e4  #: overlap weight of pre-occupied cells and walls: never traded against objects
+DEPTH_SLOPE = 0.25  #: extra overlap weight per cell of depth inside the stationary object's core
+DEPTH_CAP = 4.0  #: largest depth weight of one cell
+W_UP = 1.3  #: guided local search: weight multiplier of a pair that still overlaps after an iteration
+W_DECAY = 0.95  #: and of a pair that does not (down to 1)
+W_MAX = 1.0e3  #: largest pair weight
+LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
+STRIKES = 2  #: separation: restarts from the least-overlap layout before giving up
+NO_IMPROVE = 10  #: separation: iterations without a new least overlap before a strike
+
+
+def depth_weights(core: np.ndarray) -> np.ndarray:
+    """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped."""
+    pad = np.pad(core.astype(np.uint8), 1)
+    d = cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    w = np.where(core, np.minimum(1.0 + DEPTH_SLOPE * np.maximum(d - 1.0, 0.0), DEPTH_CAP), 0.0)
+    return w.astype(np.float32)
+
+
+class Separator:
+    """Overlap minimisation of one layout on one engine's grid.
+
+    Args:
+        engine: the :class:`traypack.pack.feasibility.FeasibilityEngine` whose grid, padding and walls the layout
+            uses (its ``valid_range`` bounds every move).
+        base: bool padded grid (engine grid shape) of pre-occupied cells.
+        kernels: per object, the kernels a move may choose from (its yaws).
+        rank: object index -> place in the execution order.
+        placeable: indices of the objects that take part (all placed in the layouts given).
+        charge: called with the work of every DFT (its grid cells), for the caller's budget.
+        yaw_samples: yaws tried per move besides the object's current one.
+    """
+
+    def __init__(self, engine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]], rank: dict[int, int],
+                 placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3) -> None:
+        self.eng = engine
+        self.base = base
+        self.kernels = kernels
+        self.rank = rank
+        self.placeable = placeable
+        self.charge = charge
+        self.yaw_samples = yaw_samples
+        self.cell_cost = float(engine.dft_shape[0] * engine.dft_shape[1])
+        self.w: dict[tuple[int, int], float] = {}
+        self._specs = KernelSpectra(engine.dft_shape)
+        self._depth: dict[int, np.ndarray] = {}
+        self._keep: list[Kernel] = []
+        self.walls_spec = None if engine.tray.walls_are_box else real_spectrum(engine.walls, engine.dft_shape)
+        self.base_f = base.astype(np.float32) * np.float32(BIG)
+        # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
+        # so a move weighs every other object's depth against its own hit (one channel, one DFT less per yaw)
+        self.symmetric = all(k.fingers is None for ks in kernels for k in ks)
+
+    # -- pieces ------------------------------------------------------------------------------------------------
+    def spec(self, k: Kernel, part: str) -> np.ndarray:
+        n = self._specs.computed
+        v = self._specs.get(k, part)
+        if self._specs.computed > n:
+            self.charge(self.cell_cost)
+        return v
+
+    def depth(self, k: Kernel) -> np.ndarray:
+        d = self._depth.get(id(k))
+        if d is None:
+            d = self._depth[id(k)] = depth_weights(k.core)
+            self._keep.append(k)
+        return d
+
+    def pair(self, lay: Layout, i: int, j: int) -> float:
+        """Depth-weighted overlap of objects i and j (0 when they are apart): the later one's hit on the earlier
+        one's core (without finger zones, the larger of the two ways, as a move of either one sees it)."""
+        if self.symmetric:
+            return max(self._pair(lay, i, j), self._pair(lay, j, i))
+        return self._pair(lay, i, j) if self.rank[i] < self.rank[j] else self._pair(lay, j, i)
+
+    def _pair(self, lay: Layout, e: int, l: int) -> float:
+        ke, re, ce = lay[e]  # type: ignore[misc]
+        kl, rl, cl = lay[l]  # type: ignore[misc]
+        (he, we), (hl, wl) = ke.shape, kl.shape
+        r0, r1 = max(re, rl), min(re + he, rl + hl)
+        c0, c1 = max(ce, cl), min(ce + we, cl + wl)
+        if r1 <= r0 or c1 <= c0:
+            return 0.0
+        hit = kl.hit[r0 - rl : r1 - rl, c0 - cl : c1 - cl]
+        if not hit.any():
+            return 0.0
+        d = self.depth(ke)[r0 - re : r1 - re, c0 - ce : c1 - ce]
+        return float(d[hit].sum())
+
+    def base_overlap(self, v: tuple[Kernel, int, int]) -> int:
+        k, r0, c0 = v
+        kh, kw = k.shape
+        return int(np.count_nonzero(self.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
+
+    def losses(self, lay: Layout) -> tuple[dict[int, float], dict[tuple[int, int], float], float]:
+        """Per-object weighted loss, the overlapping pairs (depth-weighted overlap) and the unweighted total."""
+        per = {i: 0.0 for i in self.placeable}
+        pairs: dict[tuple[int, int], float] = {}
+        total = 0.0
+        for a, i in enumerate(self.placeable):
+            b = self.base_overlap(lay[i])  # type: ignore[arg-type]
+            if b:
+                per[i] += BIG * b
+                total += BIG * b
+            for j in self.placeable[a + 1 :]:
+                o = self.pair(lay, i, j)
+                if o:
+                    pairs[(i, j)] = o
+                    w = self.w.get((i, j), 1.0)
+                    per[i] += w * o
+                    per[j] += w * o
+                    total += o
+        return per, pairs, total
+
+    # -- one move ----------------------------------------------------------------------------------------------
+    def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
+        """Object ``i``'s least weighted-overlap position with its right edge at most ``limit`` (padded column,
+        exclusive): every position, at its current yaw and ``yaw_samples`` random others."""
+        eng = self.eng
+        gs = eng.grid_shape
+        ge = self.base_f.copy()  # earlier objects' cores, depth-weighted: against i's hit
+        gl = np.zeros(gs, dtype=np.float32)  # later objects' hits: against i's core (depth-weighted below)
+        any_l = False
+        for j in self.placeable:
+            if j == i:
+                continue
+            k, r0, c0 = lay[j]  # type: ignore[misc]
+            kh, kw = k.shape
+            w = np.float32(self.w.get((min(i, j), max(i, j)), 1.0))
+            win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+            if self.symmetric or self.rank[j] < self.rank[i]:
+                ge[win] += w * self.depth(k)
+            else:
+                gl[win] += w * k.hit
+                any_l = True
+        se = real_spectrum(ge, eng.dft_shape)
+        sl = real_spectrum(gl, eng.dft_shape) if any_l else None
+        self.charge((2 if any_l else 1) * self.cell_cost)
+        cur = lay[i]
+        assert cur is not None
+        base = self.kernels[i]
+        n = min(self.yaw_samples, len(base))
+        cands = [cur[0]] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not cur[0]]
+        best: tuple[float, Kernel, int, int] | None = None
+        for k in cands:
+            rng_ = eng.valid_range(k)
+            if rng_ is None:
+                continue
+            r_lo, r_hi, c_lo, c_hi = rng_
+            c_hi = min(c_hi, limit - k.bbox[1] + 1)
+            if c_hi <= c_lo:
+                continue
+            prod = cv2.mulSpectrums(se, self.spec(k, "hit"), 0, conjB=True)
+            if sl is not None:
+                prod += cv2.mulSpectrums(sl, self._depth_spec(k), 0, conjB=True)
+            if self.walls_spec is not None:
+                prod += np.float32(BIG) * cv2.mulSpectrums(self.walls_spec, self.spec(k, "core"), 0, conjB=True)
+            corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+            self.charge(self.cell_cost)
+            cost = corr[r_lo:r_hi, c_lo:c_hi]
+            cost = np.where(cost < 0.5, 0.0, cost)
+            cols = np.arange(c_lo, c_hi) + k.bbox[1]
+            rows = np.arange(r_lo, r_hi) + k.bbox[3]
+            score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
+            j = int(np.argmin(score))
+            rr, cc = divmod(j, score.shape[1])
+            v = float(score[rr, cc])
+            if best is None or v < best[0]:
+                best = (v, k, r_lo + rr, c_lo + cc)
+        if best is None:
+            return cur
+        return best[1], int(best[2]), int(best[3])
+
+    def _depth_spec(self, k: Kernel) -> np.ndarray:
+        key = (id(k), "depth")
+        s = self._specs._cache.get(key)
+        if s is None:
+            s = real_spectrum(self.depth(k), self.eng.dft_shape)
+            self._specs._cache[key] = s
+            self._specs._keep.append(k)
+            self.charge(self.cell_cost)
+        return s
+
+    # -- separation --------------------------------------------------------------------------------------------
+    def separate(self, lay: Layout, limit: int, rng: np.random.Generator, out_of_work: Callable[[], bool],
+                 strikes: int | None = None, no_improve: int | None = None) -> tuple[Layout, bool]:
+        """Remove the overlaps of ``lay`` under ``limit``. Returns (least-overlap layout found, feasible)."""
+        strikes = STRIKES if strikes is None else strikes
+        no_improve = NO_IMPROVE if no_improve is None else no_improve
+        self.w = {}
+        _, _, total = self.losses(lay)
+        best, best_total = list(lay), total
+        for _ in range(strikes):
+            lay = list(best)
+            stall = 0
+            strike_best = best_total
+            while stall < no_improve:
+                if best_total == 0:
+                    return best, True
+                if out_of_work():
+                    return best, False
+                per, _, _ = self.losses(lay)
+                colliding = [i for i in self.placeable if per[i] > 0]
+                rng.shuffle(colliding)
+                for i in colliding:
+                    lay[i] = self.move(lay, i, limit, rng)
+                _, pairs, total = self.losses(lay)
+                for key in set(self.w) | set(pairs):  # guided local search weights
+                    if key in pairs:
+                        self.w[key] = min(self.w.get(key, 1.0) * W_UP, W_MAX)
+                    else:
+                        self.w[key] = max(1.0, self.w[key] * W_DECAY)
+                if total < strike_best:
+                    strike_best, stall = total, 0
+                    if total < best_total:
+                        best, best_total = list(lay), total
+                else:
+                    stall += 1
+        return best, best_total == 0
+
+    def shrink(self, lay: Layout, limit: int, rng: np.random.Generator) -> Layout:
+        """Move the layout under ``limit``: cut the strip at a random column; objects starting right of the
+        cut shift left by the amount removed, objects still past ``limit`` are pushed left just inside it
+        (overlaps appear, to be separated)."""
+        out = list(lay)
+        right = max(c0 + k.bbox[1] for v in lay if v is not None for k, _, c0 in [v])
+        delta = right - limit
+        if delta <= 0:
+            return out
+        lefts = [lay[i][2] + lay[i][0].bbox[0] for i in self.placeable]  # type: ignore[index]
+        cut = int(rng.integers(min(lefts), right))
+        for i in self.placeable:
+            k, r0, c0 = out[i]  # type: ignore[misc]
+            if c0 + k.bbox[0] >= cut:
+                c0 -= delta
+            over = c0 + k.bbox[1] - limit
+            if over > 0:
+                c0 -= over
+            rng_ = self.eng.valid_range(k)
+            if rng_ is not None:
+                c0 = max(c0, rng_[2])
+            out[i] = (k, r0, c0)
+        return out
+
+
+    def clamp(self, v: tuple[Kernel, int, int]) -> tuple[Kernel, int, int]:
+        """Kernel placement moved into the engine's valid range (inside the grid and the floor's box)."""
+        k, r0, c0 = v
+        rng_ = self.eng.valid_range(k)
+        if rng_ is None:
+            return v
+        r_lo, r_hi, c_lo, c_hi = rng_
+        return k, min(max(r0, r_lo), r_hi - 1), min(max(c0, c_lo), c_hi - 1)
+
+    def disrupt(self, lay: Layout, rng: np.random.Generator) -> Layout:
+        """Swap two objects' places (their centroids exchange positions, rounded to whole cells): a new start
+        for a separation that failed from the same layout (sparrow's disruption)."""
+        out = list(lay)
+        if len(self.placeable) < 2:
+            return out
+        a, b = (int(x) for x in rng.choice(self.placeable, size=2, replace=False))
+        ka, ra, ca = out[a]  # type: ignore[misc]
+        kb, rb, cb = out[b]  # type: ignore[misc]
+        out[a] = self.clamp((ka, int(round(rb + kb.cy - ka.cy)), int(round(cb + kb.cx - ka.cx))))
+        out[b] = self.clamp((kb, int(round(ra + ka.cy - kb.cy)), int(round(ca + ka.cx - kb.cx))))
+        return out
