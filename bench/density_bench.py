@@ -19,7 +19,8 @@
 4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / ROWS`` units per cell
    (ROWS = 400 by default, `--rows`) and each polygon's mask covering every pixel the polygon touches (conservative);
    density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
-   sparrow's published median (README there).
+   sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
+   the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
 Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread.
 """
 
@@ -223,8 +224,9 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
     print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, one thread")
-    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'sparrow here %':>15s} {'published median':>17s}")
-    diffs = []
+    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'sparrow here %':>15s} {'published median':>17s}"
+          f" {'raster ceiling':>15s}")
+    diffs, losses = [], []
     for name in names:
         path = SHARED / "esicup" / f"{name}.json"
         fps, h, res, rots, total = esicup_footprints(path, rows)
@@ -251,13 +253,19 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
             sp = 100 * sol.density
         pub = PUBLISHED[name]
         diffs.append(pub - dens)
-        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {sp:15.2f} {pub:17.2f}  "
+        # the raster's own cost: the masks cover the polygons, so their area exceeds the polygons' by a factor;
+        # sparrow's median layout drawn with these masks would have density pub / factor
+        inflation = sum(float(f.mask.sum()) for f in fps) * res * res / total
+        ceiling = pub / inflation
+        losses.append(pub - ceiling)
+        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
               f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, {tn:.0f} s, "
               f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
     good = [x for x in diffs if not math.isnan(x)]
     if good:
         print(f"   mean gap to sparrow's published median: {statistics.mean(good):.2f} points over {len(good)} "
-              f"instances (target: within 5)")
+              f"instances (target: within 5); of it, the raster's own cost (published median - raster ceiling): "
+              f"{statistics.mean(losses):.2f} points")
 
 
 def main() -> None:
