@@ -10,8 +10,7 @@ Objective (smaller is better, compared lexicographically; see docs/density.md):
 2. the used length along x from the origin side (mm, the rightmost footprint cell),
 3. minus the area of the largest free axis-aligned rectangle (mm²).
 
-Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUIN_SHARE``, then the rest; for at
-most ``SMALL_N`` objects ``ORDER_SHARE_SMALL`` and ``RUIN_SHARE_SMALL``):
+Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUIN_SHARE``, then the rest):
 - the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
   so the result is never worse than it;
 - *order search* (:func:`_order_search`): local search over the building order (swap two objects, or move one),
@@ -82,25 +81,12 @@ from traypack.plan import Plan
 #: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
 WORK_PER_SECOND = 2.0e7
 
-#: Share of the budget spent on the search over building orders (first phase), for more than ``SMALL_N`` objects.
+#: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
 
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
-#: strip-length reduction takes the rest; for more than ``SMALL_N`` objects.
+#: strip-length reduction takes the rest.
 RUIN_SHARE = 0.75
-
-#: Tray-sized object lists (at most ``SMALL_N`` objects) give the order search most of the budget: there it is the
-#: strongest phase (seven YCB objects, 16 seeds, 1 s: 187.4 -> 184.8 mm mean at gap 0, the same within 0.4 mm
-#: at gap 2 and with the hand); on the large ESICUP instances ruin-and-recreate is.
-SMALL_N = 10
-ORDER_SHARE_SMALL = 0.85
-RUIN_SHARE_SMALL = 0.92
-
-#: Order search: a longer layout replaces the current one with probability ACC_P when at most ACC_SLACK cells
-#: longer (to leave plateaus and shallow basins: with 2 cells and 0.1, 5 seeds in 16 never left the
-#: largest-first order's 190 mm basin on the seven YCB objects at gap 0).
-ACC_SLACK = 6
-ACC_P = 0.3
 
 #: Work per DFT-grid cell of one all-positions query of the constructive planner (its spectra, strategy and
 #: bookkeeping included), so that a second of budget is about as long in every phase.
@@ -384,7 +370,7 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         states: list[BuildState] = [] if resume is None else [st for st in cur_states if len(st.prefix) <= first]
         lay = construct(objs, cand, rank, pool, choose, resume=resume, states=states)
         key = layout_key(full, lay)
-        if key <= cur_key or (key[0] == cur_key[0] and key[1] <= cur_key[1] + ACC_SLACK and rng.random() < ACC_P):
+        if key <= cur_key or (key[0] == cur_key[0] and key[1] <= cur_key[1] + 2 and rng.random() < 0.1):
             cur, cur_lay, cur_key, cur_states = cand, lay, key, states
             if key < best_key:
                 best, best_lay, best_key = list(cand), lay, key
@@ -502,14 +488,12 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     assert best_key is not None
     stats.start_used_length_mm = float(max(best_key[1] - pad0, 0)) * tray.mm_per_px  # the constructive start
     order_work = 0.0
-    order_share, ruin_share = (ORDER_SHARE_SMALL, RUIN_SHARE_SMALL) if len(footprints) <= SMALL_N else \
-        (ORDER_SHARE, RUIN_SHARE)
-    if order_share > 0 and len(footprints) > 1:
+    if ORDER_SHARE > 0 and len(footprints) > 1:
         rng_o = np.random.default_rng([seed, 1])
         cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
         _, lay, order_work = _order_search(objs, best_build, rank, pool0, start0,
-                                           order_share * time_budget_s * WORK_PER_SECOND, rng_o, stats,
-                                           deadline=time.perf_counter() + order_share * cap0)
+                                           ORDER_SHARE * time_budget_s * WORK_PER_SECOND, rng_o, stats,
+                                           deadline=time.perf_counter() + ORDER_SHARE * cap0)
         if layout_key(engine0, lay) < best_key:
             start0 = lay
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
@@ -532,7 +516,7 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
         best_missing = cur_missing
         best_proxy = cur_proxy
         temp0 = 0.02
-        rr_budget = budget if cur_missing else ruin_share * budget
+        rr_budget = budget if cur_missing else RUIN_SHARE * budget
         while search.work < rr_budget:
             if time.perf_counter() - t_start > cap:
                 stats.stopped_by = "clock"
