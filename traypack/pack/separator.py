@@ -23,6 +23,7 @@ from collections.abc import Callable, Sequence
 import cv2
 import numpy as np
 
+from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.raster import Kernel
 from traypack.pack.spectra import KernelSpectra, real_spectrum
 
@@ -61,7 +62,7 @@ class Separator:
         yaw_samples: yaws tried per move besides the object's current one.
     """
 
-    def __init__(self, engine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]], rank: dict[int, int],
+    def __init__(self, engine: FeasibilityEngine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]], rank: dict[int, int],
                  placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3) -> None:
         self.eng = engine
         self.base = base
@@ -73,6 +74,7 @@ class Separator:
         self.cell_cost = float(engine.dft_shape[0] * engine.dft_shape[1])
         self.w: dict[tuple[int, int], float] = {}
         self._specs = KernelSpectra(engine.dft_shape)
+        self._depth_specs = KernelSpectra(engine.dft_shape, transform=depth_weights)
         self._depth: dict[int, np.ndarray] = {}
         self._keep: list[Kernel] = []
         self.walls_spec = None if engine.tray.walls_are_box else real_spectrum(engine.walls, engine.dft_shape)
@@ -202,14 +204,12 @@ class Separator:
         return best[1], int(best[2]), int(best[3])
 
     def _depth_spec(self, k: Kernel) -> np.ndarray:
-        key = (id(k), "depth")
-        s = self._specs._cache.get(key)
-        if s is None:
-            s = real_spectrum(self.depth(k), self.eng.dft_shape)
-            self._specs._cache[key] = s
-            self._specs._keep.append(k)
+        """Spectrum of kernel ``k``'s depth weights (:func:`depth_weights` of its core)."""
+        n = self._depth_specs.computed
+        v = self._depth_specs.get(k, "core")
+        if self._depth_specs.computed > n:
             self.charge(self.cell_cost)
-        return s
+        return v
 
     # -- separation --------------------------------------------------------------------------------------------
     def separate(self, lay: Layout, limit: int, rng: np.random.Generator, out_of_work: Callable[[], bool],
