@@ -268,17 +268,16 @@ class _Search:
 CONTACT_KERNELS = 4  # kernels per insertion whose contact map is computed (those reaching the shortest lengths)
 SEP_YAWS = 2  # random yaws tried per separator move, besides the current one
 SEP_WORK = 0.12  # work per DFT-grid cell of the separator's transforms (its bookkeeping included), see QUERY_WORK
-SHRINK_STEP = 0.01  # first strip-length reduction step, as a fraction of the used length
 DISRUPT_P = 0.5  # after a failed attempt, share of attempts that start from a disrupted layout
 
 
 def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget: float, full: FeasibilityEngine,
                    order: Sequence[int], rng: np.random.Generator, stats: SearchStats, t_start: float,
                    cap: float) -> Layout:
-    """Strip-length reduction (the last phase): shrink the limit below the best feasible length, separate the
-    overlaps (:class:`traypack.pack.separator.Separator`), keep the layout when it is feasible (exact test);
-    after a failure halve the step (down to one cell) and, from then on, start every other attempt from a
-    disrupted copy (two objects swapped)."""
+    """Strip-length reduction (the last phase): set the limit one cell below the best feasible length, separate
+    the overlaps (:class:`traypack.pack.separator.Separator`), keep the layout when it is feasible (exact test;
+    the left-biased moves often end several cells shorter); after the first failure, start ``DISRUPT_P`` of the
+    attempts from a disrupted copy (two objects swapped)."""
     pad = search.pad
 
     def charge(w: float) -> None:
@@ -292,11 +291,10 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
 
     feas = list(start)
     length = _right(feas, pad)
-    step = max(1, int(round(SHRINK_STEP * (length - pad))))
     fails = 0
     while not out_of_work():
         stats.moves += 1
-        target = length - step
+        target = length - 1
         src = sep.disrupt(feas, rng) if fails and rng.random() < DISRUPT_P else feas
         trial = sep.shrink(src, target, rng)
         if _right(trial, pad) > target:
@@ -308,7 +306,6 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
             stats.improvements += 1
         else:
             fails += 1
-            step = max(1, step // 2)
     if time.perf_counter() - t_start > cap:
         stats.stopped_by = "clock"
     return feas
