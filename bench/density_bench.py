@@ -21,6 +21,8 @@
    density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
    sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
+5. Seed spread (`--only spread --seeds N`): the default engine at 1 s on the seven objects, gap 0 and 2, without
+   and with the HSR hand, over seeds 0..N-1 (N = 16 by default): mean, min, max.
 Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread.
 """
 
@@ -129,6 +131,20 @@ def curve(all_fps: dict[str, Footprint], budgets: list[float]) -> None:
             vals.append(p.metrics["used_length_mm"])
         print(f"   budget {b:4.1f} s: used {', '.join(f'{v:.0f}' for v in vals)} (mean {statistics.mean(vals):.1f}); "
               f"wall {statistics.mean(ts):.2f} s per plan incl. the constructive start")
+
+
+def spread(all_fps: dict[str, Footprint], seeds: int, budget: float = 1.0) -> None:
+    """The default engine's result over many seeds (the search is deterministic per seed, so one seed is one
+    sample of its quality): seven objects, 1 s, seeds 0..seeds-1, work-based budget (no wall-clock cap)."""
+    fps = [all_fps[n] for n in SEVEN]
+    tray = Tray()
+    print(f"5. seed spread, seven objects, default engine, {budget:g} s budget, seeds 0-{seeds - 1} (used length mm)")
+    for gap in (0.0, 2.0):
+        for hand, hname in ((None, "none"), (HSR, "hsr")):
+            vals = [optimise(fps, tray, PackSettings(hand=hand, gap_mm=gap), time_budget_s=budget, seed=sd,
+                             wall_cap_s=math.inf).metrics["used_length_mm"] for sd in range(seeds)]
+            print(f"   gap {gap:.0f} hand {hname:4s}: mean {statistics.mean(vals):.1f}, min {min(vals):.0f}, "
+                  f"max {max(vals):.0f}, <= 179 mm in {sum(v <= 179 for v in vals)} of {seeds}", flush=True)
 
 
 def capacity(all_fps: dict[str, Footprint], draws: int, sparrow: bool) -> None:
@@ -270,13 +286,14 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--only", choices=["seven", "curve", "capacity", "esicup"], action="append",
+    ap.add_argument("--only", choices=["seven", "curve", "capacity", "esicup", "spread"], action="append",
                     help="run only these parts (repeatable); default: seven, curve, capacity")
     ap.add_argument("--draws", type=int, default=50, help="capacity draws (seeds 1000..1000+draws-1)")
     ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
     ap.add_argument("--rows", type=int, default=400, help="ESICUP raster cells across the strip")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
+    ap.add_argument("--seeds", type=int, default=16, help="seed spread: seeds 0..seeds-1")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     parts = args.only or ["seven", "curve", "capacity"]
@@ -292,6 +309,8 @@ def main() -> None:
         capacity(all_fps, args.draws, sparrow)
     if "esicup" in parts:
         esicup(args.seconds, args.rows, sparrow, args.instances.split(","))
+    if "spread" in parts:
+        spread(all_fps, args.seeds)
 
 
 if __name__ == "__main__":
