@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -164,3 +165,43 @@ def test_preoccupied_cells_are_avoided() -> None:
     assert check_plan(plan, [fp], tray).ok
     two = plan_objects([fp, fp], tray, PackSettings(hand=None, gap_mm=0))
     assert two.metrics["placed"] == 1
+
+
+@pytest.mark.parametrize("res", [1.0, 2.0, 0.7])
+def test_kernel_fingers_cover_the_checkers_finger_cells(res: float) -> None:
+    """At any integer placement of any kernel (sub-cell variants included), the planner's finger raster holds
+    every cell the independent checker counts as finger zone, so a plan the planner finds clear is clear."""
+    from traypack.pack.raster import rasterise
+    from traypack.pack.validate import _finger_cells
+
+    rng = np.random.default_rng(int(res * 10))
+    tray = Tray(160.0, 120.0, res)
+    hands = [Hand("t", 20.0, 8.0, 80.0), Hand("thin", 7.3, 3.1, 90.0)]
+    for trial in range(40):
+        w, h = int(rng.integers(6, 60)), int(rng.integers(6, 60))
+        m = rect_mask(w, h) if trial % 3 else disc_mask(max(w, h))
+        if trial % 4 == 1:
+            m[: m.shape[0] // 2, : m.shape[1] // 2] = False
+        fp = Footprint(f"o{trial}", m, float(rng.choice([0.5, 1.0, 1.5])), 10.0)
+        hand = hands[trial % 2]
+        fingers_mm = hand.grasp(fp)[1]
+        if fingers_mm is None:
+            continue
+        yaw = float(rng.uniform(0, 360)) if trial % 2 else float(rng.choice([0.0, 90.0, 15.0]))
+        off = None if trial % 5 else (float(rng.choice([0.0, 0.5])), float(rng.choice([0.0, 0.5])))
+        k = rasterise(fp, yaw, res, 2.0, fingers_mm=fingers_mm, offset=off)
+        kh, kw = k.shape
+        rows, cols = tray.shape
+        r0, c0 = int(rng.integers(0, max(1, rows - kh))), int(rng.integers(0, max(1, cols - kw)))
+        grid = np.zeros((rows + 2 * kh, cols + 2 * kw), bool)
+        grid[r0 + kh : r0 + 2 * kh, c0 + kw : c0 + 2 * kw] = k.fingers
+        planner = grid[kh : kh + rows, kw : kw + cols]
+        x_mm, y_mm = (c0 + k.cx) * res, tray.width_mm - (r0 + k.cy) * res
+        checker = _finger_cells(fp, hand, x_mm, y_mm, yaw, tray)
+        assert checker.any() or not planner.any()
+        assert not (checker & ~planner).any(), (trial, int((checker & ~planner).sum()))
+        # and no more than ties on an edge: every extra cell touches the checker's zone
+        import cv2
+
+        near = cv2.dilate(checker.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        assert not (planner & ~near).any()

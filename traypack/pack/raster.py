@@ -13,6 +13,7 @@ rotated mask's pixel corners, so rotation never clips the shape.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -183,18 +184,62 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     hit = body.copy()
     fingers = None
     if fingers_t is not None:
-        fingers = np.zeros((kh, kw), dtype=np.uint8)
-        for poly in fingers_t:
-            # polygon in kernel continuous coords; fill cells whose centre is inside (cv2 uses integer vertices,
-            # so supersample by 8 for sub-cell accuracy)
-            pc = np.stack([poly[:, 0] / res + cx, -poly[:, 1] / res + cy], 1)
-            cv2.fillPoly(fingers, [np.round((pc - 0.5) * 8).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=3)
-        fingers = fingers.astype(bool)
+        fingers = finger_cells(fingers_t, res, cx, cy, (kh, kw))
         hit |= fingers
     xs = np.flatnonzero(core.any(axis=0))
     ys = np.flatnonzero(core.any(axis=1))
     bbox = (int(xs[0]), int(xs[-1]) + 1, int(ys[0]), int(ys[-1]) + 1)
     return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox, fingers=fingers)
+
+
+def finger_cells(polys_mm: np.ndarray, res: float, cx: float, cy: float, shape: tuple[int, int],
+                 eps_mm: float = 1e-6) -> np.ndarray:
+    """Bool (kh, kw): the kernel cells whose centre lies inside one of the convex finger quads.
+
+    ``polys_mm``: float (n, 4, 2), the quads in tray orientation relative to the centroid (mm, x right, y up);
+    the centroid sits at kernel continuous coordinates (cx, cy) (col, row). The test is the independent checker's
+    (:func:`traypack.pack.validate.check_plan`: a cell centre on the inner side of every edge, either winding),
+    widened by ``eps_mm`` so that float ties on an edge count as inside: the raster is never smaller than the
+    checker's at any pose the kernel can take.
+    """
+    kh, kw = shape
+    out = np.zeros(shape, dtype=bool)
+    q = np.asarray(polys_mm, dtype=np.float64)  # (n, 4, 2)
+    if q.size == 0:
+        return out
+    # each quad is tested on the cells of its own bounding box, all quads at once on a common box size
+    # (plain floats: the arrays are tiny, numpy calls would cost more than the arithmetic)
+    boxes = []
+    for quad in q.tolist():
+        xs, ys = [p[0] for p in quad], [p[1] for p in quad]
+        boxes.append((max(0, min(kw, math.floor(min(xs) / res + cx - 1))), max(0, min(kw, math.ceil(max(xs) / res + cx + 1))),
+                      max(0, min(kh, math.floor(-max(ys) / res + cy - 1))), max(0, min(kh, math.ceil(-min(ys) / res + cy + 1)))))
+    bw = max(b[1] - b[0] for b in boxes)
+    bh = max(b[3] - b[2] for b in boxes)
+    if bw <= 0 or bh <= 0:
+        return out
+    c_lo = np.array([b[0] for b in boxes], dtype=np.float64)
+    r_lo = np.array([b[2] for b in boxes], dtype=np.float64)
+    px = (c_lo[:, None] + (np.arange(bw) + (0.5 - cx))[None, :]) * res  # (n, bw)
+    py = -(r_lo[:, None] + (np.arange(bh) + (0.5 - cy))[None, :]) * res  # (n, bh)
+    e0, e1 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 1]
+    wind = np.sign(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])[:, None, None]
+    d = (q[:, [1, 2, 3, 0]] - q) * wind  # edge vectors (n, 4, 2), all turning the same way
+    # inside edge k: d_x (py - q_y) - d_y (px - q_x) >= -eps |d|, i.e. d_y px <= b with
+    # b = d_x py - (d_x q_y - d_y q_x - eps |d|): per row an interval of px (the quad is convex)
+    lim = d[..., 0] * q[..., 1] - d[..., 1] * q[..., 0] - eps_mm * np.hypot(d[..., 0], d[..., 1])  # (n, 4)
+    bb = d[..., 0, None] * py[:, None, :] - lim[..., None]  # (n, 4, bh)
+    ay = d[..., 1, None]  # (n, 4, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = bb / ay
+    lo = np.where(ay < 0, t, -np.inf).max(axis=1)  # (n, bh); d_y < 0: px >= b / d_y
+    hi = np.where(ay > 0, t, np.inf).min(axis=1)  # d_y > 0: px <= b / d_y
+    rows_ok = np.where(ay == 0, bb >= 0, True).all(axis=1)  # edges along x: the whole row is in or out
+    inside = (px[:, None, :] >= lo[..., None]) & (px[:, None, :] <= hi[..., None]) & rows_ok[..., None]
+    for j, (c0, c1, r0, r1) in enumerate(boxes):
+        if r1 > r0 and c1 > c0:
+            out[r0:r1, c0:c1] |= inside[j, : r1 - r0, : c1 - c0]
+    return out
 
 
 def yaws(n: int) -> list[float]:
