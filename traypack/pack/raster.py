@@ -204,41 +204,25 @@ def finger_cells(polys_mm: np.ndarray, res: float, cx: float, cy: float, shape: 
     """
     kh, kw = shape
     out = np.zeros(shape, dtype=bool)
-    q = np.asarray(polys_mm, dtype=np.float64)  # (n, 4, 2)
-    if q.size == 0:
-        return out
-    # each quad is tested on the cells of its own bounding box, all quads at once on a common box size
-    # (plain floats: the arrays are tiny, numpy calls would cost more than the arithmetic)
-    boxes = []
-    for quad in q.tolist():
+    # plain floats per quad and edge: the arrays are small, so fewer numpy calls is what makes it fast
+    for quad in np.asarray(polys_mm, dtype=np.float64).tolist():
         xs, ys = [p[0] for p in quad], [p[1] for p in quad]
-        boxes.append((max(0, min(kw, math.floor(min(xs) / res + cx - 1))), max(0, min(kw, math.ceil(max(xs) / res + cx + 1))),
-                      max(0, min(kh, math.floor(-max(ys) / res + cy - 1))), max(0, min(kh, math.ceil(-min(ys) / res + cy + 1)))))
-    bw = max(b[1] - b[0] for b in boxes)
-    bh = max(b[3] - b[2] for b in boxes)
-    if bw <= 0 or bh <= 0:
-        return out
-    c_lo = np.array([b[0] for b in boxes], dtype=np.float64)
-    r_lo = np.array([b[2] for b in boxes], dtype=np.float64)
-    px = (c_lo[:, None] + (np.arange(bw) + (0.5 - cx))[None, :]) * res  # (n, bw)
-    py = -(r_lo[:, None] + (np.arange(bh) + (0.5 - cy))[None, :]) * res  # (n, bh)
-    e0, e1 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 1]
-    wind = np.sign(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])[:, None, None]
-    d = (q[:, [1, 2, 3, 0]] - q) * wind  # edge vectors (n, 4, 2), all turning the same way
-    # inside edge k: d_x (py - q_y) - d_y (px - q_x) >= -eps |d|, i.e. d_y px <= b with
-    # b = d_x py - (d_x q_y - d_y q_x - eps |d|): per row an interval of px (the quad is convex)
-    lim = d[..., 0] * q[..., 1] - d[..., 1] * q[..., 0] - eps_mm * np.hypot(d[..., 0], d[..., 1])  # (n, 4)
-    bb = d[..., 0, None] * py[:, None, :] - lim[..., None]  # (n, 4, bh)
-    ay = d[..., 1, None]  # (n, 4, 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = bb / ay
-    lo = np.where(ay < 0, t, -np.inf).max(axis=1)  # (n, bh); d_y < 0: px >= b / d_y
-    hi = np.where(ay > 0, t, np.inf).min(axis=1)  # d_y > 0: px <= b / d_y
-    rows_ok = np.where(ay == 0, bb >= 0, True).all(axis=1)  # edges along x: the whole row is in or out
-    inside = (px[:, None, :] >= lo[..., None]) & (px[:, None, :] <= hi[..., None]) & rows_ok[..., None]
-    for j, (c0, c1, r0, r1) in enumerate(boxes):
-        if r1 > r0 and c1 > c0:
-            out[r0:r1, c0:c1] |= inside[j, : r1 - r0, : c1 - c0]
+        # only the cells of the quad's bounding box (one cell of slack) are tested
+        c0, c1 = max(0, math.floor(min(xs) / res + cx - 1)), min(kw, math.ceil(max(xs) / res + cx + 1))
+        r0, r1 = max(0, math.floor(-max(ys) / res + cy - 1)), min(kh, math.ceil(-min(ys) / res + cy + 1))
+        if c1 <= c0 or r1 <= r0:
+            continue
+        px = (np.arange(c0, c1) + (0.5 - cx)) * res  # cell centres relative to the centroid (mm)
+        py = -(np.arange(r0, r1) + (0.5 - cy)) * res
+        (x0, y0), (x1, y1), (x2, y2) = quad[0], quad[1], quad[2]
+        wind = 1.0 if (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1) >= 0 else -1.0
+        inside = np.ones((r1 - r0, c1 - c0), dtype=bool)
+        for k in range(4):
+            (ax, ay), (bx, by) = quad[k], quad[(k + 1) % 4]
+            dx, dy = (bx - ax) * wind, (by - ay) * wind
+            # cross(d, p - a) = dx (py - ay) - dy (px - ax) >= -eps |d|
+            inside &= np.add.outer(dx * py, -dy * px) >= dx * ay - dy * ax - eps_mm * math.hypot(dx, dy)
+        out[r0:r1, c0:c1] |= inside
     return out
 
 
