@@ -74,7 +74,7 @@ class Separator:
         self.cell_cost = float(engine.dft_shape[0] * engine.dft_shape[1])
         self.w: dict[tuple[int, int], float] = {}
         self._specs = KernelSpectra(engine.dft_shape)
-        self._depth_specs = KernelSpectra(engine.dft_shape, transform=depth_weights)
+        self._depth_specs: dict[int, np.ndarray] = {}  # by kernel identity; the kernels are kept in _keep
         self._depth: dict[int, np.ndarray] = {}
         self._keep: list[Kernel] = []
         self.walls_spec = None if engine.tray.walls_are_box else real_spectrum(engine.walls, engine.dft_shape)
@@ -204,10 +204,10 @@ class Separator:
         return best[1], int(best[2]), int(best[3])
 
     def _depth_spec(self, k: Kernel) -> np.ndarray:
-        """Spectrum of kernel ``k``'s depth weights (:func:`depth_weights` of its core)."""
-        n = self._depth_specs.computed
-        v = self._depth_specs.get(k, "core")
-        if self._depth_specs.computed > n:
+        """Spectrum of kernel ``k``'s depth weights (the cached :meth:`depth`), computed once."""
+        v = self._depth_specs.get(id(k))
+        if v is None:
+            v = self._depth_specs[id(k)] = real_spectrum(self.depth(k), self.eng.dft_shape)
             self.charge(self.cell_cost)
         return v
 
