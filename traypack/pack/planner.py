@@ -110,12 +110,14 @@ def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: S
             todo = [y for y in todo if y - todo[0] < 90.0 - 1e-9]
         elif _same(k0, kern(todo[0] + 180.0)):
             todo = [y for y in todo if y - todo[0] < 180.0 - 1e-9]
-    seen: list[Kernel] = []
+    seen: list[tuple[Kernel, int]] = []  # kept kernels with their hit cell counts
     for y in todo:
         k = kern(y)
-        if dedupe and any(_same(k, s) for s in seen):
-            continue
-        seen.append(k)
+        if dedupe:
+            n = int(np.count_nonzero(k.hit))
+            if any(_same(k, s, na=n, nb=ns) for s, ns in seen):
+                continue
+            seen.append((k, n))
         out.kernels.append(k)
     return out
 
@@ -138,14 +140,16 @@ def _too_big(fp: Footprint, tray: Tray, yaw_list: Sequence[float]) -> str | None
             f"{room[0]:g} x {room[1]:g} mm at any of {len(yaw_list)} yaws")
 
 
-def _same(a: Kernel, b: Kernel, tol: float = 0.03) -> bool:
+def _same(a: Kernel, b: Kernel, tol: float = 0.03, na: int | None = None, nb: int | None = None) -> bool:
     """Kernels that differ in at most ``tol`` of their cells once their centroids are aligned (a disc at two
     yaws) offer the same positions to within a cell; only one of them is worth querying. Each kernel that
     is kept is still tested exactly."""
     (ha, wa), (hb, wb) = a.shape, b.shape
     if abs(ha - hb) > 2 or abs(wa - wb) > 2:
         return False
-    na, nb = np.count_nonzero(a.hit), np.count_nonzero(b.hit)
+    # na, nb: the hit cell counts when the caller has them
+    na = int(np.count_nonzero(a.hit)) if na is None else na
+    nb = int(np.count_nonzero(b.hit)) if nb is None else nb
     if abs(na - nb) > tol * max(1, na):  # the symmetric difference is at least the difference in counts
         return False
     dr, dc = int(round(a.cy - b.cy)), int(round(a.cx - b.cx))
@@ -156,7 +160,7 @@ def _same(a: Kernel, b: Kernel, tol: float = 0.03) -> bool:
     ca[oa_r : oa_r + ha, oa_c : oa_c + wa] = a.hit
     cb[oa_r + dr : oa_r + dr + hb, oa_c + dc : oa_c + dc + wb] = b.hit
     diff = np.count_nonzero(ca ^ cb)
-    return diff <= tol * max(1, np.count_nonzero(a.hit))
+    return diff <= tol * max(1, na)
 
 
 def pad_for(kernels: Sequence[Kernel]) -> int:
