@@ -38,7 +38,7 @@ def strip(plan: Plan) -> str:
     gap=st.sampled_from([0.0, 2.0]), rotations=st.sampled_from([1, 4, 12]),
     hand=st.sampled_from([None, HAND]), preoccupied=st.booleans(), seed=st.integers(0, 3),
 )
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_optimised_plans_are_valid_and_never_worse(fps, length, width, res, margin, gap, rotations, hand,
                                                    preoccupied, seed):
     tray = Tray(float(length), float(width), res, margin)

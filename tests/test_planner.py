@@ -52,7 +52,7 @@ def footprint_sets(draw):
     hand=st.sampled_from([None, Hand("t", 20.0, 8.0, 80.0)]),
     preoccupied=st.booleans(),
 )
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_plans_are_valid_and_deterministic(fps, length, width, res, margin, strategy, gap, rotations, hand, preoccupied):
     tray = Tray(float(length), float(width), res, margin)
     if preoccupied:
