@@ -127,3 +127,25 @@ def test_cli_options(tmp_path) -> None:
         lines = [ln for ln in r.output.strip().splitlines() if ln]
         assert r.exit_code == 2 and len(lines) == 1 and needle in lines[0], r.output
         assert not (tmp_path / "bad.json").exists()
+
+
+def test_long_side_along_x_family() -> None:
+    """The order search's second decoder keeps, per object, only the yaws that lay it long side along x."""
+    from traypack.pack.optimise import _long_side_along_x
+    from traypack.pack.planner import build_kernels
+    from traypack.pack.raster import yaws
+
+    tray = Tray(300.0, 200.0)
+    box = Footprint("box", rect_mask(20, 70), 1.0, 10.0)  # long side along the mask's rows (y) at yaw 0
+    el = rect_mask(30, 60)
+    el[:30, :15] = False  # an L: not symmetric under a half turn
+    ell = Footprint("ell", el, 1.0, 10.0)
+    objs = [build_kernels(fp, tray, PackSettings(hand=None, rotations=24), yaws(24)) for fp in (box, ell)]
+    fam = _long_side_along_x(objs)
+    for o, f in zip(objs, fam):
+        assert f.kernels and all(k in o.kernels for k in f.kernels)
+        for k in f.kernels:
+            c0, c1, r0, r1 = k.bbox
+            assert c1 - c0 > r1 - r0  # long side along x
+            assert min(abs(k.yaw_deg - 90.0), abs(k.yaw_deg - 270.0)) < 1e-6  # the 70 mm side turned onto x
+    assert len(fam[1].kernels) == 2  # the L keeps both half-turn yaws

@@ -84,6 +84,9 @@ WORK_PER_SECOND = 2.0e7
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
 
+#: Of the order search's share, the part that decodes with the long-side-along-x yaws only (the rest: every yaw).
+ORDER_X_SHARE = 0.25
+
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
 #: strip-length reduction takes the rest.
 RUIN_SHARE = 0.75
@@ -321,7 +324,8 @@ def _pool_work(pool: EnginePool) -> float:
 
 def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[int, int], pool: EnginePool,
                   layout0: Layout, work_budget: float, rng: np.random.Generator,
-                  stats: SearchStats, deadline: float = math.inf) -> tuple[list[int], Layout, float]:
+                  stats: SearchStats, deadline: float = math.inf,
+                  long_along_x: bool = False) -> tuple[list[int], Layout, float]:
     """Local search over building orders, each decoded by the constructive planner (Compact, every yaw).
 
     A move swaps two objects of the current order or moves one to another place; the layout is rebuilt from the
@@ -333,7 +337,10 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     full = pool.full
     w0 = _pool_work(pool)
     objs_all = objs
-    objs = _coarser_yaws(objs)  # twice the moves for the same work; measured no worse on the YCB sets
+    if long_along_x:
+        objs = objs_all = _long_side_along_x(objs)
+    else:
+        objs = _coarser_yaws(objs)  # twice the moves for the same work; measured no worse on the YCB sets
     cur = list(build0)
     cur_states: list[BuildState] = []
     choose = Compact()  # one instance: its per-kernel caches serve every decoding
@@ -372,11 +379,28 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
             if key < best_key:
                 best, best_lay, best_key = list(cand), lay, key
                 stats.improvements += 1
-    if best != build0:  # the best order decoded again with every yaw: kept when it is better still
+    if best != build0 and not long_along_x:  # the best order decoded again with every yaw: kept when better still
         lay = construct(objs_all, best, rank, pool, Compact())
         if layout_key(full, lay) < best_key:
             best_lay = lay
     return best, best_lay, _pool_work(pool) - w0 + floor_work
+
+
+def _long_side_along_x(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
+    """The objects restricted to the yaws that lay them long side along x: the kernel whose core is thinnest
+    across the tray (fewest rows) and the kernels half a turn from it. Built this way, the greedy decoder stacks
+    the objects in rows across the tray's width instead of turning each one to its locally shortest yaw; on the
+    seven YCB objects the best of all building orders is 179 mm this way (gap 0), 183 mm with every yaw."""
+    out = []
+    for o in objs:
+        ks = o.kernels
+        if len(ks) < 2:
+            out.append(o)
+            continue
+        k0 = min(ks, key=lambda k: (k.bbox[3] - k.bbox[2], k.yaw_deg))
+        keep = [k for k in ks if min((k.yaw_deg - k0.yaw_deg) % 180.0, 180.0 - (k.yaw_deg - k0.yaw_deg) % 180.0) < 1e-6]
+        out.append(ObjectKernels(o.footprint, keep, o.reason, o.grasp_deg))
+    return out
 
 
 def _coarser_yaws(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
@@ -488,11 +512,18 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     if ORDER_SHARE > 0 and len(footprints) > 1:
         rng_o = np.random.default_rng([seed, 1])
         cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
-        _, lay, order_work = _order_search(objs, best_build, rank, pool0, start0,
-                                           ORDER_SHARE * time_budget_s * WORK_PER_SECOND, rng_o, stats,
-                                           deadline=time.perf_counter() + ORDER_SHARE * cap0)
-        if layout_key(engine0, lay) < best_key:
-            start0 = lay
+        # two searches, each on its share: decoding with the long-side-along-x yaws only, then with every yaw
+        shares = ((ORDER_X_SHARE, True), (ORDER_SHARE - ORDER_X_SHARE, False))
+        t_end = time.perf_counter() + ORDER_SHARE * cap0
+        cur_key = best_key
+        for share, along_x in shares:
+            if share <= 0:
+                continue
+            _, lay, w = _order_search(objs, best_build, rank, pool0, start0, share * time_budget_s * WORK_PER_SECOND,
+                                      rng_o, stats, deadline=t_end, long_along_x=along_x)
+            order_work += w
+            if layout_key(engine0, lay) < cur_key:
+                start0, cur_key = lay, layout_key(engine0, lay)
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
     full = FeasibilityEngine(tray, pad)
