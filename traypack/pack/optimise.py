@@ -14,8 +14,9 @@ Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUI
 - the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
   so the result is never worse than it;
 - *order search* (:func:`_order_search`): local search over the building order (swap two objects, or move one),
-  each order decoded by the constructive planner itself (every yaw, coarse-bound pruning, the Compact choice),
-  resumed from the first step the move changed; the best layout becomes the start of the next phases;
+  each order decoded by the constructive planner itself (coarse-bound pruning, the Compact choice), resumed from
+  the first step the move changed; it runs twice, ``ORDER_X_SHARE`` of the budget with only the yaws that lay
+  each object long side along x, the rest with every yaw; the best layout becomes the start of the next phases;
 - *ruin and recreate*, moves of three kinds:
   - a *compress* move sets the strip limit one cell below the current used length, removes every object that
     reaches past it (plus up to two random others) and re-inserts them in a random order with a fast version of
@@ -286,8 +287,8 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
     def charge(w: float) -> None:
         search.work += SEP_WORK * w
 
-    sep = Separator(search.engine, search.base, [search.objs[i].kernels for i in range(len(search.objs))],
-                    search.rank, placeable, charge, yaw_samples=SEP_YAWS)
+    sep = Separator(search.engine, search.base, [o.kernels for o in search.objs], search.rank, placeable, charge,
+                    yaw_samples=SEP_YAWS)
 
     def out_of_work() -> bool:
         return search.work >= budget or time.perf_counter() - t_start > cap
@@ -326,7 +327,8 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
                   layout0: Layout, work_budget: float, rng: np.random.Generator,
                   stats: SearchStats, deadline: float = math.inf,
                   long_along_x: bool = False) -> tuple[list[int], Layout, float]:
-    """Local search over building orders, each decoded by the constructive planner (Compact, every yaw).
+    """Local search over building orders, each decoded by the constructive planner (Compact): with every other
+    yaw step, or with ``long_along_x`` only the yaws of :func:`_long_side_along_x`.
 
     A move swaps two objects of the current order or moves one to another place; the layout is rebuilt from the
     first changed place on (the steps before it are resumed, not recomputed). A candidate replaces the current

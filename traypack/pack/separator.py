@@ -222,6 +222,7 @@ class Separator:
         best, best_total = list(lay), total
         for _ in range(strikes):
             lay = list(best)
+            per, _, _ = self.losses(lay)
             stall = 0
             strike_best = best_total
             while stall < no_improve:
@@ -229,12 +230,12 @@ class Separator:
                     return best, True
                 if out_of_work():
                     return best, False
-                per, _, _ = self.losses(lay)
+                # colliding: any overlap at all (weights are >= 1, so the weight update cannot change the set)
                 colliding = [i for i in self.placeable if per[i] > 0]
                 rng.shuffle(colliding)
                 for i in colliding:
                     lay[i] = self.move(lay, i, limit, rng)
-                _, pairs, total = self.losses(lay)
+                per, pairs, total = self.losses(lay)
                 for key in set(self.w) | set(pairs):  # guided local search weights
                     if key in pairs:
                         self.w[key] = min(self.w.get(key, 1.0) * W_UP, W_MAX)
