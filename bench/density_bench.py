@@ -23,7 +23,9 @@
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
 5. Seed spread (`--only spread --seeds N`): the default engine at 1 s on the seven objects, gap 0 and 2, without
    and with the HSR hand, over seeds 0..N-1 (N = 16 by default): mean, min, max.
-Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread.
+Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread. The native
+engine's search stops on its work budget alone (``--wall-cap`` sets a wall-clock cap): its figures are the same on
+any machine; the wall times printed are this machine's.
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ from traypack.pack.validate import check_plan
 
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
          "006_mustard_bottle", "025_mug", "003_cracker_box"]
+#: Wall-clock cap of every optimiser run (s; ``--wall-cap``). Infinite by default: the search then stops on its
+#: work budget alone, so every figure is the same on any machine (the wall time it took is printed).
+WALL_CAP = math.inf
 PUBLISHED = {"albano": 89.53, "dagli": 89.31, "fu": 92.39, "jakobs1": 89.08, "jakobs2": 84.73, "mao": 86.03,
              "marques": 90.97, "shirts": 89.73, "swim": 78.30, "trousers": 91.73}
 
@@ -92,7 +97,7 @@ def seven(all_fps: dict[str, Footprint], sparrow: bool) -> None:
             p0 = plan_objects(fps, tray, s)
             t0 = time.perf_counter() - t
             t = time.perf_counter()
-            p1 = optimise(fps, tray, s, time_budget_s=1.0, seed=0)
+            p1 = optimise(fps, tray, s, time_budget_s=1.0, seed=0, wall_cap_s=WALL_CAP)
             t1 = time.perf_counter() - t
             res[("constructive", gap, hname)] = p0.metrics["used_length_mm"]
             res[("default", gap, hname)] = p1.metrics["used_length_mm"]
@@ -126,7 +131,7 @@ def curve(all_fps: dict[str, Footprint], budgets: list[float]) -> None:
         vals, ts = [], []
         for seed in (0, 1, 2):
             t = time.perf_counter()
-            p = optimise(fps, tray, PackSettings(hand=None), time_budget_s=b, seed=seed)
+            p = optimise(fps, tray, PackSettings(hand=None), time_budget_s=b, seed=seed, wall_cap_s=WALL_CAP)
             ts.append(time.perf_counter() - t)
             vals.append(p.metrics["used_length_mm"])
         print(f"   budget {b:4.1f} s: used {', '.join(f'{v:.0f}' for v in vals)} (mean {statistics.mean(vals):.1f}); "
@@ -162,7 +167,7 @@ def capacity(all_fps: dict[str, Footprint], draws: int, sparrow: bool) -> None:
         use_opt = False
         while n < len(seq):
             sub = seq[: n + 1]
-            p = optimise(sub, tray, s, 1.0, seed=0) if use_opt else plan_objects(sub, tray, s)
+            p = optimise(sub, tray, s, 1.0, seed=0, wall_cap_s=WALL_CAP) if use_opt else plan_objects(sub, tray, s)
             if p.metrics["placed"] < len(sub):
                 if use_opt:
                     break
@@ -251,7 +256,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         tray = Tray(length, h, res)
         s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area")
         t = time.perf_counter()
-        p = optimise(fps, tray, s, time_budget_s=seconds, seed=0, wall_cap_s=seconds * 1.5 + 60)
+        p = optimise(fps, tray, s, time_budget_s=seconds, seed=0, wall_cap_s=WALL_CAP)
         tn = time.perf_counter() - t
         ok = check_plan(p, fps, tray).ok
         dens = 100 * total / (p.metrics["used_length_mm"] * h) if p.metrics["placed"] == len(fps) else float("nan")
@@ -294,7 +299,11 @@ def main() -> None:
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     ap.add_argument("--seeds", type=int, default=16, help="seed spread: seeds 0..seeds-1")
+    ap.add_argument("--wall-cap", type=float, default=math.inf,
+                    help="wall-clock cap of each optimiser run in s (default: none, the work budget alone)")
     args = ap.parse_args()
+    global WALL_CAP
+    WALL_CAP = args.wall_cap
     cv2.setNumThreads(1)
     parts = args.only or ["seven", "curve", "capacity"]
     sparrow = have_sparrow() and not args.no_sparrow

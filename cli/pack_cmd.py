@@ -57,6 +57,7 @@ def pack(
     hand: Annotated[str, typer.Option("--hand", help="Finger clearance: hsr, none, or WIDTH,THICKNESS,OPENING in mm.")] = "hsr",
     time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
+    wall_cap: Annotated[float | None, typer.Option("--wall-cap", help="Wall-clock safety cap of the search, s (default 3 x budget + 2). The search stops on its work budget, so the plan depends only on the inputs and --seed unless this cap stops it first (recorded as stopped_by: clock); inf = no cap.", show_default=False)] = None,
     engine: Annotated[str, typer.Option("--engine", help="native (ours: raster masks, execution order, finger clearance) or sparrow (needs traypack[sparrow]).")] = "native",
     observed: Annotated[Path | None, typer.Option("--observed", help="Feedback: photo of the tray as it is now (marker visible); with --plan, --camera and --tray TRAY.yml.", show_default=False)] = None,
     observed_mask: Annotated[Path | None, typer.Option("--observed-mask", help="Feedback: top-view mask of the tray floor (white = occupied), with --plan.", show_default=False)] = None,
@@ -85,6 +86,8 @@ def pack(
         raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
     if not (time_budget >= 0 and time_budget < 1e6):
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
+    if wall_cap is not None and not wall_cap > 0:
+        raise BadInput(f"--wall-cap must be > 0 seconds, got {wall_cap}", "pass e.g. --wall-cap 10, or inf for none")
     if engine == "sparrow":
         from traypack.pack.sparrow import _spyrrow
 
@@ -113,7 +116,7 @@ def pack(
 
         plan = plan_sparrow(fps, t, settings, time_budget_s=time_budget if time_budget > 0 else 5.0, seed=seed)
     else:
-        plan = optimise(fps, t, settings, time_budget_s=time_budget, seed=seed)
+        plan = optimise(fps, t, settings, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap)
     text = dumps_plan(plan)
     image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
     write_atomic(out, text)

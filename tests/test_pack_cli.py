@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -44,7 +45,7 @@ def _strip(d: dict) -> dict:
 def test_golden_plans(strategy: str, catalog_db: Path, tmp_path: Path, regen_golden: bool) -> None:
     out, png = tmp_path / "plan.json", tmp_path / "plan.png"
     r = run("pack", "--db", catalog_db, "--objects-file", REPO / "data" / "demo_objects.txt",
-            "--strategy", strategy, "--out", out, "--png", png)
+            "--strategy", strategy, "--out", out, "--png", png, "--wall-cap", "inf")
     assert r.exit_code in (0, 1), r.output
     got = json.loads(out.read_text())
     gj, gp = GOLDEN / "pack" / f"plan_{strategy}.json", GOLDEN / "pack" / f"plan_{strategy}.png"
@@ -125,9 +126,10 @@ def test_library_api_matches_cli(catalog_db: Path, tmp_path: Path) -> None:
     with MaskDB.open(catalog_db) as db:
         fps = db.footprints(DEMO)
     # the CLI's default: the constructive plan improved by the anytime optimiser (deterministic per seed)
-    plan = optimise(fps, Tray(), PackSettings(), DEFAULT_TIME_BUDGET_S, seed=0)
+    # (no wall-clock cap on either side: a loaded machine must not stop one of them early)
+    plan = optimise(fps, Tray(), PackSettings(), DEFAULT_TIME_BUDGET_S, seed=0, wall_cap_s=math.inf)
     write_plan(plan, tmp_path / "lib.json")
-    run("pack", "--db", catalog_db, *DEMO, "--out", tmp_path / "cli.json")
+    run("pack", "--db", catalog_db, *DEMO, "--out", tmp_path / "cli.json", "--wall-cap", "inf")
     a, b = read_plan(tmp_path / "lib.json"), read_plan(tmp_path / "cli.json")
     assert [(p.name, p.x_mm, p.y_mm, p.yaw_deg) for p in a.placements] == [(p.name, p.x_mm, p.y_mm, p.yaw_deg) for p in b.placements]
 

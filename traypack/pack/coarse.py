@@ -73,6 +73,7 @@ class CoarseBound:
         self.shape = (-(-gh // self.f), -(-gw // self.f))
         # one spare row and column: a coarse kernel may spill one cell past the grid (see coarse_kernel)
         self.dft_shape = (cv2.getOptimalDFTSize(self.shape[0] + 1), cv2.getOptimalDFTSize(self.shape[1] + 1))
+        self.spectra = 0  # grid spectra computed (walls, states: one forward DFT each)
         self._walls_spec = None if engine.tray.walls_are_box else self._spectrum(coarse_grid(engine.walls, self.f))
         self._kspectra = KernelSpectra(self.dft_shape, transform=lambda a: coarse_kernel(a, self.f))
         self._blk_spec: np.ndarray | None = None
@@ -81,6 +82,7 @@ class CoarseBound:
         self.queries = 0
 
     def _spectrum(self, grid: np.ndarray) -> np.ndarray:
+        self.spectra += 1
         return real_spectrum(grid, self.dft_shape)
 
     def _kspec(self, k: Kernel, part: str) -> np.ndarray:

@@ -70,6 +70,7 @@ class FeasibilityEngine:
         # bounding box of the usable floor in padded coordinates (half-open), clipped to the crop
         self.usable_box = (int(xs.min()) + p, min(self.cols, int(xs.max()) + 1 + p), int(ys.min()) + p, int(ys.max()) + 1 + p)
         self._kspectra = KernelSpectra(self.dft_shape)
+        self.spectra = 0  # grid spectra computed (walls, states: one forward DFT each)
         self._walls_spec = None if tray.walls_are_box else self._spectrum(self.walls)
         self.objects = np.zeros(self.grid_shape, dtype=bool)
         self._obj_spec: np.ndarray | None = None
@@ -82,6 +83,7 @@ class FeasibilityEngine:
 
     # -- spectra ---------------------------------------------------------------------------------------------
     def _spectrum(self, grid: np.ndarray) -> np.ndarray:
+        self.spectra += 1
         return real_spectrum(grid, self.dft_shape)
 
     def _kspec(self, k: Kernel, part: str) -> np.ndarray:
