@@ -462,6 +462,17 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     return best, best_lay, _pool_work(pool) - w0 + floor_work
 
 
+def object_kernels(fps: Sequence[Footprint], tray: Tray, settings: PackSettings,
+                   yaw_list: Sequence[float]) -> list[ObjectKernels]:
+    """:func:`traypack.pack.planner.build_kernels` of every footprint on ``tray``'s grid, one entry per object
+    (a footprint requested several times is rasterised once and its kernels shared)."""
+    cache: dict[int, ObjectKernels] = {}
+    for fp in fps:
+        if id(fp) not in cache:
+            cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
+    return [cache[id(fp)] for fp in fps]
+
+
 def coarse_tray(tray: Tray, f: int) -> Tray:
     """``tray`` at ``f`` times its cell size: a coarse cell is usable floor only when all its fine cells are, and
     occupied when any of them is."""
@@ -497,13 +508,7 @@ def _coarse_order_search(fps: Sequence[Footprint], tray: Tray, settings: PackSet
         lay0 = construct(objs_x, build0, rank, pool, Compact())
         return _order_search(objs, build0, rank, pool, lay0, work_budget, rng, stats, deadline, long_along_x=True)
     ct = coarse_tray(tray, COARSE_FACTOR)
-    cache: dict[int, ObjectKernels] = {}
-    objs_c: list[ObjectKernels] = []
-    for fp in fps:
-        if id(fp) not in cache:
-            cache[id(fp)] = build_kernels(fp, ct, settings, yaw_list)
-        objs_c.append(cache[id(fp)])
-    objs_c = _long_side_along_x(objs_c)
+    objs_c = _long_side_along_x(object_kernels(fps, ct, settings, yaw_list))
     pool_c = EnginePool(FeasibilityEngine(ct, pad_for([k for o in objs_c for k in o.kernels])))
     lay_c = construct(objs_c, build0, rank, pool_c, Compact())
     keys: dict[tuple[int, ...], tuple[float, ...]] = {}
@@ -622,13 +627,7 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     t0 = time.perf_counter()
     order = execution_order(footprints, settings.order)
     yaw_list = yaws(settings.rotations)
-    cache: dict[int, ObjectKernels] = {}
-    objs: list[ObjectKernels] = []
-    for fp in footprints:
-        if id(fp) not in cache:
-            cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
-        objs.append(cache[id(fp)])
-    # every object gets its own list (repeated footprints share kernels, which is fine)
+    objs = object_kernels(footprints, tray, settings, yaw_list)
     pad0 = pad_for([k for o in objs for k in o.kernels])
     rank = {i: r for r, i in enumerate(order)}
     # the start: the best of all constructive building orders (plan_objects stops at the first that places every
