@@ -86,8 +86,6 @@ def pack(
         raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
     if not (time_budget >= 0 and time_budget < 1e6):
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
-    if wall_cap is not None and not wall_cap > 0:
-        raise BadInput(f"--wall-cap must be > 0 seconds, got {wall_cap}", "pass e.g. --wall-cap 10, or inf for none")
     if engine == "sparrow":
         from traypack.pack.sparrow import _spyrrow
 

@@ -620,6 +620,8 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     settings = settings or PackSettings()
     if not (np.isfinite(time_budget_s) and time_budget_s >= 0):
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget_s}", "pass e.g. --time-budget 1")
+    if wall_cap_s is not None and not wall_cap_s > 0:
+        raise BadInput(f"--wall-cap must be > 0 seconds, got {wall_cap_s}", "pass e.g. --wall-cap 10, or inf for none")
     if time_budget_s == 0 or settings.strategy != "compact":
         return plan_objects(footprints, tray, settings)
     if not footprints:
