@@ -18,6 +18,7 @@ import numpy as np
 
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
+from traypack.pack.angles import cos_sin
 
 
 @dataclass(frozen=True)
@@ -43,12 +44,12 @@ class Hand:
         if width > self.max_opening_mm:
             return ang, None, (f"narrowest width {width:.0f} mm exceeds the hand's maximum opening "
                                f"{self.max_opening_mm:.0f} mm")
-        a = np.deg2rad(ang)
-        n = np.array([np.cos(a), np.sin(a)])  # closing direction
-        t = np.array([-n[1], n[0]])  # across it
+        nx, ny = cos_sin(ang)  # closing direction (CPU-independent trig, see cos_sin)
+        n = np.array([nx, ny])
+        t = np.array([-ny, nx])  # across it
         pts = fp.points_mm()
-        half = fp.mm_per_px / 2 * (abs(n[0]) + abs(n[1]))  # pixel squares reach this far beyond their centres
-        proj = pts @ n
+        half = fp.mm_per_px / 2 * (abs(nx) + abs(ny))  # pixel squares reach this far beyond their centres
+        proj = pts[:, 0] * nx + pts[:, 1] * ny  # elementwise, not BLAS: the same bits on every CPU
         lo, hi = proj.min() - half, proj.max() + half
         w2 = self.finger_width_mm / 2
         polys = []

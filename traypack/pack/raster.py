@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from traypack.footprint import Footprint
+from traypack.pack.angles import cos_sin, rotate
 from traypack.pack.arrays import nonzero2d
 from traypack.pack.hand import Hand
 
@@ -61,8 +62,7 @@ def subsamples(fp: Footprint, res: float) -> int:
 
 
 def _rot(yaw_deg: float) -> np.ndarray:
-    a = np.deg2rad(yaw_deg)
-    c, s = np.cos(a), np.sin(a)
+    c, s = cos_sin(yaw_deg)
     return np.array([[c, -s], [s, c]])
 
 
@@ -140,7 +140,7 @@ def _extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
     """Rotated mask pixel corners relative to the centroid (mm, tray frame): (N, 2)."""
     cu, cv = fp.centroid_px
     hull = (fp.hull_px - np.array([cu, cv])) * np.array([1.0, -1.0]) * fp.mm_per_px
-    return hull @ _rot(yaw_deg).T
+    return rotate(hull, yaw_deg)
 
 
 def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, hand: Hand | None = None,
@@ -152,10 +152,9 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     reach sub-cell centroid positions the plain kernel cannot (the canvas grows by one cell to hold it).
     """
     pts = _extent_mm(fp, yaw_deg)
-    rot = _rot(yaw_deg)
     fingers_t = None
     if fingers_mm is not None:
-        fingers_t = fingers_mm @ rot.T  # (2, 4, 2) in tray orientation
+        fingers_t = rotate(fingers_mm, yaw_deg)  # (2, 4, 2) in tray orientation
         pts = np.concatenate([pts, fingers_t.reshape(-1, 2)])
     gap_px = int(np.ceil(gap_mm / res - 1e-9)) if gap_mm > 0 else 0
     pad = gap_px + 2
@@ -165,8 +164,9 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     extra = 1 if offset is not None else 0
     cx = -xmin / res + pad + dx
     cy = ymax / res + pad + dy
-    kw = int(np.ceil((xmax - xmin) / res)) + 2 * pad + extra
-    kh = int(np.ceil((ymax - ymin) / res)) + 2 * pad + extra
+    # 1e-9: an extent a rounding error above a whole number of cells does not grow the canvas (the pad holds it)
+    kw = int(np.ceil((xmax - xmin) / res - 1e-9)) + 2 * pad + extra
+    kh = int(np.ceil((ymax - ymin) / res - 1e-9)) + 2 * pad + extra
     f = subsamples(fp, res)
     sub = (np.arange(kw * f) + 0.5) / f
     col_mm = ((sub - cx) * res)[None, :]

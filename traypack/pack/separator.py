@@ -41,9 +41,13 @@ NO_IMPROVE = 10  #: separation: iterations without a new least overlap before a 
 
 
 def depth_weights(core: np.ndarray) -> np.ndarray:
-    """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped."""
+    """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped.
+
+    The distance is rounded to a quarter cell, so every weight is a multiple of 1/16 and a sum of them is exact in
+    float32 whatever the order of the additions (numpy's reductions add in an order that depends on the CPU's
+    SIMD width; with inexact weights, two equal overlaps could compare unequal on one machine and not another)."""
     pad = np.pad(core.astype(np.uint8), 1)
-    d = cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    d = np.round(cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1] * 4.0) / 4.0
     w = np.where(core, np.minimum(1.0 + DEPTH_SLOPE * np.maximum(d - 1.0, 0.0), DEPTH_CAP), 0.0)
     return w.astype(np.float32)
 

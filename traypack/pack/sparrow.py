@@ -30,6 +30,7 @@ import numpy as np
 
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
+from traypack.pack.angles import rotate
 from traypack.pack.planner import PackSettings, compute_metrics, execution_order
 from traypack.pack.tray import Tray
 from traypack.pack.validate import _finger_cells, check_plan, footprint_cells
@@ -74,9 +75,7 @@ def polygonise(fp: Footprint, offset_subpx: int = 2) -> np.ndarray:
 
 
 def _transform(poly: np.ndarray, x: float, y: float, yaw_deg: float) -> np.ndarray:
-    a = np.deg2rad(yaw_deg)
-    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    return poly @ r.T + np.array([x, y])
+    return rotate(poly, yaw_deg) + np.array([x, y])
 
 
 def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, settings: PackSettings | None = None,

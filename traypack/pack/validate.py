@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from traypack.footprint import Footprint
+from traypack.pack.angles import cos_sin, rotate
 from traypack.pack.hand import Hand
 from traypack.pack.tray import Tray
 from traypack.plan import Plan
@@ -51,8 +52,7 @@ def footprint_cells(fp: Footprint, x_mm: float, y_mm: float, yaw_deg: float, tra
     cc, rr = np.meshgrid(np.arange(c_lo * f, c_hi * f), np.arange(r_lo * f, r_hi * f))
     px = (cc + 0.5) * (res / f) - x_mm
     py = (tray.width_mm - (rr + 0.5) * (res / f)) - y_mm
-    a = np.deg2rad(yaw_deg)
-    ca, sa = np.cos(a), np.sin(a)
+    ca, sa = cos_sin(yaw_deg)
     lx = ca * px + sa * py  # R(-yaw) @ p
     ly = -sa * px + ca * py
     u = np.floor(cu + lx / s).astype(np.int64)
@@ -75,9 +75,7 @@ def _corners_mm(fp: Footprint, x_mm: float, y_mm: float, yaw_deg: float) -> np.n
     cu, cv = fp.centroid_px
     s = fp.mm_per_px
     pts = np.concatenate([np.stack([(xs + dx - cu) * s, -(ys + dy - cv) * s], 1) for dx in (0, 1) for dy in (0, 1)])
-    a = np.deg2rad(yaw_deg)
-    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    return pts @ r.T + np.array([x_mm, y_mm])
+    return rotate(pts, yaw_deg) + np.array([x_mm, y_mm])
 
 
 def _finger_cells(fp: Footprint, hand: Hand, x_mm: float, y_mm: float, yaw_deg: float, tray: Tray) -> np.ndarray:
@@ -90,10 +88,8 @@ def _finger_cells(fp: Footprint, hand: Hand, x_mm: float, y_mm: float, yaw_deg: 
     cc, rr = np.meshgrid(np.arange(cols), np.arange(rows))
     px = (cc + 0.5) * res
     py = tray.width_mm - (rr + 0.5) * res
-    a = np.deg2rad(yaw_deg)
-    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     for poly in polys:
-        q = poly @ r.T + np.array([x_mm, y_mm])
+        q = rotate(poly, yaw_deg) + np.array([x_mm, y_mm])
         inside = np.ones_like(out)
         for k in range(4):  # convex quad: inside every edge's half-plane (either winding)
             p0, p1 = q[k], q[(k + 1) % 4]
