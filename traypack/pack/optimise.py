@@ -123,6 +123,13 @@ QUERY_WORK = 0.17
 #: their time (0.26 us per unit of work against 0.18 for every yaw).
 STATE_WORK = 1.0
 
+#: Work per DFT-grid cell of the transforms of one insertion (:meth:`_Search.insert`, ruin and recreate), so that
+#: a second of budget is as long as in the other phases: the insertions' time per unit of work, measured on the
+#: first six capacity draws of the benchmark (the shortest lists the constructive plan leaves one out of, with and
+#: without the HSR hand), was 0.022 us at 0.22 and 0.043 us at 0.11, against 0.045 in the separator on the same
+#: machine; at 1.0 (before) an insertion was charged about nine times its share of the clock.
+INSERT_WORK = 0.11
+
 #: The CLI's default search budget (s).
 DEFAULT_TIME_BUDGET_S = 1.0
 
@@ -237,16 +244,16 @@ class _Search:
                     later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
         if later:
             eng.set_state(cores, earlier=earlier, later_fingers=later_f)
-            self.work += 3 * self.cell_cost
+            self.work += 3 * INSERT_WORK * self.cell_cost
         else:
             eng.set_state(cores)
-            self.work += self.cell_cost
+            self.work += INSERT_WORK * self.cell_cost
         occ_spec: np.ndarray | None = None
         cands = []
         best_len = None
         for k in kernels:
             f = eng.feasible(k)
-            self.work += self.cell_cost
+            self.work += INSERT_WORK * self.cell_cost
             if f.ok.size == 0:
                 continue
             cols_ok = f.ok.any(axis=0)
@@ -268,11 +275,11 @@ class _Search:
             k = f.kernel
             if occ_spec is None:
                 occ_spec = real_spectrum(eng.objects | eng.walls, eng.dft_shape)
-                self.work += self.cell_cost
+                self.work += INSERT_WORK * self.cell_cost
             ring_spec, ring_cells = self.ring_spec(k)
             prod = cv2.mulSpectrums(occ_spec, ring_spec, 0, conjB=True)
             corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
-            self.work += self.cell_cost
+            self.work += INSERT_WORK * self.cell_cost
             nr, nc = f.ok.shape
             contact = corr[f.r_off : f.r_off + nr, f.c_off : f.c_off + nc]
             n_ring = max(1.0, float(ring_cells))
@@ -340,6 +347,7 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
     if time.perf_counter() - t_start > cap:
         stats.stopped_by = "clock"
     return feas
+
 
 
 def _pool_work(pool: EnginePool) -> float:
