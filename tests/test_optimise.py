@@ -152,53 +152,9 @@ def test_long_side_along_x_family() -> None:
     assert len(fam[1].kernels) == 2  # the L keeps both half-turn yaws
 
 
-def test_coarse_tray_keeps_blocked_cells_blocked() -> None:
-    """A coarse cell is floor only when all its fine cells are, and occupied when any of them is."""
-    from traypack.pack.optimise import coarse_tray
-
-    floor = np.ones((40, 61), bool)
-    floor[10, 21] = False  # one fine hole: its coarse cell (5, 10) loses its floor
-    occ = np.zeros((40, 61), bool)
-    occ[31, 2] = True  # one fine object cell: coarse cell (15, 1) is occupied
-    tray = Tray(61.0, 40.0, 1.0, floor=floor, occupied=occ)
-    ct = coarse_tray(tray, 2)
-    assert ct.mm_per_px == 2.0 and ct.shape == (20, 30)  # the odd last fine column is dropped (not usable)
-    assert ct.floor is not None and ct.occupied is not None
-    assert np.argwhere(~ct.floor).tolist() == [[5, 10]]
-    assert np.argwhere(ct.occupied).tolist() == [[15, 1]]
-    plain = coarse_tray(Tray(61.0, 40.0, 1.0), 2)
-    assert plain.floor is None and plain.occupied is None
-
-
-def test_coarse_order_search_returns_a_fine_decoding_no_worse_than_its_start() -> None:
-    """The coarse-grid order search screens orders on the coarse grid, but what it returns is the fine-grid
-    long-side decoding of the order it names, never longer than the start order's."""
-    from traypack.pack.feasibility import FeasibilityEngine
-    from traypack.pack.optimise import SearchStats, _coarse_order_search, _long_side_along_x
-    from traypack.pack.planner import EnginePool, build_kernels, construct, layout_key, pad_for
-    from traypack.pack.raster import yaws
-    from traypack.pack.strategies import Compact
-
-    fps = [Footprint(f"b{i}", rect_mask(18 + 9 * i, 40 - 4 * i), 1.0, 10.0 + i) for i in range(5)]
-    tray = Tray(200.0, 70.0)
-    s = PackSettings(hand=None, rotations=8, gap_mm=0.0)
-    objs = [build_kernels(fp, tray, s, yaws(8)) for fp in fps]
-    pool = EnginePool(FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels])))
-    rank = {i: i for i in range(5)}
-    build0 = [0, 1, 2, 3, 4]
-    order, lay, work = _coarse_order_search(fps, tray, s, yaws(8), objs, build0, rank, pool, 3e6,
-                                            np.random.default_rng(0), SearchStats(), math.inf)
-    objs_x = _long_side_along_x(objs)
-    again = construct(objs_x, order, rank, pool, Compact())
-    assert [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in lay] == \
-        [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in again]
-    assert layout_key(pool.full, lay) <= layout_key(pool.full, construct(objs_x, build0, rank, pool, Compact()))
-    assert 0 < work
-    assert sorted(order) == build0
-
-
-def test_tiny_tray_without_a_coarse_grid() -> None:
-    """A tray one cell wide has no coarse grid (half a cell): the coarse search falls back to the tray's grid."""
+def test_tiny_tray() -> None:
+    """A tray one cell wide (its planner's coarse bound grid is a single row): the optimiser still returns a valid
+    plan no worse than the constructive one."""
     fps = [Footprint("a", rect_mask(1, 6), 1.0, 1.0), Footprint("b", rect_mask(1, 4), 1.0, 2.0)]
     tray = Tray(30.0, 1.5)
     s = PackSettings(hand=None, gap_mm=0.0, rotations=2)

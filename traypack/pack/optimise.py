@@ -15,9 +15,8 @@ Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUI
   so the result is never worse than it;
 - *order search* (:func:`_order_phase`): local search over the building order (swap two objects, or move one),
   each order decoded by the constructive planner itself (coarse-bound pruning, the Compact choice), resumed from
-  the first step the move changed. Without a hand model three decoders race (``ORDER_RACE``): the yaws that lay
-  each object long side along x, the same on a coarser grid with its best orders decoded on the tray's
-  (:func:`_coarse_order_search`), and every yaw; the best continues. With a hand model every yaw only. The best
+  the first step the move changed. Without a hand model the decoder lays each object long side along x (rows
+  across the tray); with a hand model it tries every yaw (the rows leave the fingers no room). The best
   layout becomes the start of the next phases;
 - *ruin and recreate* (only while an object is left out, or up to ``RUIN_SHARE`` when it is above
   ``ORDER_SHARE``), moves of three kinds:
@@ -37,9 +36,10 @@ Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUI
 
 Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
 (``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
-spectrum costs the number of cells of its DFT grid; a query or state spectrum of the order search, whose
-decoding also pays for kernel spectra and the strategy, costs ``QUERY_WORK`` times its cells), so the plan is a function of (footprints, tray, settings,
-budget, seed) alone, on any machine. A wall-clock safety cap (``wall_cap_s``, default 3 x budget + 2 s) stops a
+spectrum costs the number of cells of its DFT grid times the phase's factor, ``QUERY_WORK`` in the order search,
+``INSERT_WORK`` in ruin and recreate, ``SEP_WORK`` in the separator, calibrated so that a second of budget is
+about as long in every phase), so the plan is a function of (footprints, tray, settings, budget, seed) alone,
+on any machine (its rotations are CPU-independent, :mod:`traypack.pack.angles`). A wall-clock safety cap (``wall_cap_s``, default 3 x budget + 2 s) stops a
 run on a much slower machine early; the plan then records ``"stopped_by": "clock"`` and is only as
 deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
 """
@@ -88,12 +88,12 @@ WORK_PER_SECOND = 2.0e7
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
 
-#: Without a hand model, the order search is a race between three decoders (see :func:`_order_phase`): each
-#: gets this share of the budget first, then the one with the best layout continues for the rest of
-#: ``ORDER_SHARE``. With a hand model only the every-yaw decoder runs (measured on the seven YCB objects, HSR,
-#: and the catalog's seven objects, 12 seeds: the long-side rows leave the fingers no room; every yaw alone
-#: 2.5-7 mm shorter on average than the race).
-ORDER_RACE = (("coarse-x", 0.1), ("x", 0.1), ("all", 0.1))
+#: The order search decodes without a hand model with the yaws that lay each object long side along x, with one
+#: with every yaw (:func:`_order_phase`). Measured, 12 seeds at 1 s: with the HSR hand the long-side rows were
+#: 2.5-7 mm longer (seven YCB objects, the catalog's seven), the fingers find no room between them. Without a hand
+#: the long-side decoder alone beat a race of three decoders (long side, the same screened on a 2 mm grid, every
+#: yaw) on the seven YCB objects, 48 seeds: 179.9 / 187.4 mm (gap 0 / 2) against 180.9 / 188.4; the catalog's
+#: seven 158.0 / 160.3 against 158.3 / 160.2; ESICUP at 10 s, mean gap 12.40 points against 12.57.
 
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
 #: strip-length reduction takes the rest. At ``ORDER_SHARE``, ruin-and-recreate only runs when the order search
@@ -101,16 +101,6 @@ ORDER_RACE = (("coarse-x", 0.1), ("x", 0.1), ("all", 0.1))
 #: more of the same budget (seven YCB objects, gap 0 and 2, with and without the HSR hand, 12 seeds: the means
 #: 0.2-2.3 mm shorter).
 RUIN_SHARE = 0.5
-
-#: The coarse-grid order search (:func:`_coarse_order_search`): the grid's cell is ``COARSE_FACTOR`` times the
-#: tray's; ``COARSE_SHARE`` of its share goes to the search on the coarse grid, the rest to decoding its best
-#: ``COARSE_TOP`` orders on the tray's grid. A coarse query or state spectrum is charged ``COARSE_CHARGE`` times
-#: its cells: the per-query overhead does not shrink with the grid (measured wall time per unit of work, seven
-#: YCB objects, 6 runs: coarse grid 0.28 us, tray grid 0.11 us, both with the charge 1 and ``STATE_WORK`` 1).
-COARSE_FACTOR = 2
-COARSE_SHARE = 0.7
-COARSE_TOP = 12
-COARSE_CHARGE = 2.6
 
 #: Work per DFT-grid cell of one all-positions query of the constructive planner (its spectra, strategy and
 #: bookkeeping included), so that a second of budget is about as long in every phase (measured, seven YCB
@@ -358,52 +348,21 @@ def _pool_work(pool: EnginePool) -> float:
     return QUERY_WORK * float(fine + coarse)
 
 
-def _order_phase(fps: Sequence[Footprint], tray: Tray, settings: PackSettings, yaw_list: Sequence[float],
-                 objs: Sequence[ObjectKernels], build0: list[int], layout0: Layout, rank: dict[int, int],
-                 pool: EnginePool, budget: float, rng: np.random.Generator, stats: SearchStats,
+def _order_phase(objs: Sequence[ObjectKernels], build0: list[int], layout0: Layout, rank: dict[int, int],
+                 pool: EnginePool, budget: float, rng: np.random.Generator, stats: SearchStats, long_along_x: bool,
                  deadline: float) -> tuple[Layout, float]:
-    """The order search (first phase, ``ORDER_SHARE`` of the work ``budget``): returns the best layout found
-    (``layout0``, the constructive start, when nothing beats it) and the work spent.
-
-    With a hand model: :func:`_order_search` with every yaw. Without: a race between the decoders of
-    ``ORDER_RACE`` (``coarse-x``: :func:`_coarse_order_search`; ``x``: long side along x; ``all``: every
-    yaw), each from the constructive building order on its own share, then the decoder with the best layout
-    (the first on a tie) continues from its best order on the rest of the share.
-    """
-    full = pool.full
-
-    def run(family: str, share: float, build: list[int], lay0: Layout) -> tuple[list[int], Layout, float]:
-        if family == "coarse-x":
-            return _coarse_order_search(fps, tray, settings, yaw_list, objs, build, rank, pool, share * budget, rng,
-                                        stats, deadline)
-        return _order_search(objs, build, rank, pool, lay0, share * budget, rng, stats, deadline=deadline,
-                             long_along_x=family == "x")
-
-    best, best_key, work = layout0, layout_key(full, layout0), 0.0
-    race = ORDER_RACE if settings.hand is None else (("all", ORDER_SHARE),)
-    results: dict[str, tuple[tuple[float, ...], list[int], Layout]] = {}
-    for family, share in race:
-        order, lay, w = run(family, share, build0, best)
-        work += w
-        results[family] = (layout_key(full, lay), order, lay)
-        if results[family][0] < best_key:
-            best, best_key = lay, results[family][0]
-    rest = ORDER_SHARE - sum(share for _, share in race)
-    if rest > 0:
-        family = min(results, key=lambda f: results[f][0])
-        _, order, lay = results[family]
-        _, lay, w = run(family, rest, order, lay)
-        work += w
-        if layout_key(full, lay) < best_key:
-            best = lay
-    return best, work
+    """The order search (first phase, ``ORDER_SHARE`` of the work ``budget``): :func:`_order_search` from the
+    constructive building order ``build0``, with the long-side yaws (``long_along_x``) or every yaw. Returns the
+    best layout found (``layout0``, the constructive start, when nothing beats it) and the work spent."""
+    _, lay, work = _order_search(objs, build0, rank, pool, layout0, ORDER_SHARE * budget, rng, stats,
+                                 deadline=deadline, long_along_x=long_along_x)
+    return lay, work
 
 
 def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[int, int], pool: EnginePool,
                   layout0: Layout, work_budget: float, rng: np.random.Generator,
                   stats: SearchStats, deadline: float = math.inf,
-                  long_along_x: bool = False,
-                  record: dict[tuple[int, ...], tuple[float, ...]] | None = None) -> tuple[list[int], Layout, float]:
+                  long_along_x: bool = False) -> tuple[list[int], Layout, float]:
     """Local search over building orders, each decoded by the constructive planner (Compact): with every other
     yaw step, or with ``long_along_x`` only the yaws of :func:`_long_side_along_x`.
 
@@ -411,8 +370,7 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     first changed place on (the steps before it are resumed, not recomputed). A candidate replaces the current
     order when it is no worse by (objects left out, used length), or, with probability 0.1, when it is at most
     two cells longer (to leave plateaus). Stops when the work is spent, every order has been tried, or the
-    clock passes ``deadline`` (``time.perf_counter()`` seconds). ``record``: when given, every decoded order's
-    key (objects left out, used length) is stored in it. Returns (best order, its layout, work spent).
+    clock passes ``deadline`` (``time.perf_counter()`` seconds). Returns (best order, its layout, work spent).
     """
     full = pool.full
     w0 = _pool_work(pool)
@@ -426,8 +384,6 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     choose = Compact()  # one instance: its per-kernel caches serve every decoding
     cur_lay = construct(objs, cur, rank, pool, choose, states=cur_states)
     cur_key = layout_key(full, cur_lay)
-    if record is not None:
-        record[tuple(cur)] = cur_key
     best, best_lay, best_key = list(build0), layout0, layout_key(full, layout0)
     if cur_key < best_key:
         best, best_lay, best_key = list(cur), cur_lay, cur_key
@@ -456,8 +412,6 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         states: list[BuildState] = [] if resume is None else [st for st in cur_states if len(st.prefix) <= first]
         lay = construct(objs, cand, rank, pool, choose, resume=resume, states=states)
         key = layout_key(full, lay)
-        if record is not None:
-            record[key_t] = key
         if key <= cur_key or (key[0] == cur_key[0] and key[1] <= cur_key[1] + 2 and rng.random() < 0.1):
             cur, cur_lay, cur_key, cur_states = cand, lay, key, states
             if key < best_key:
@@ -479,62 +433,6 @@ def object_kernels(fps: Sequence[Footprint], tray: Tray, settings: PackSettings,
         if id(fp) not in cache:
             cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
     return [cache[id(fp)] for fp in fps]
-
-
-def coarse_tray(tray: Tray, f: int) -> Tray:
-    """``tray`` at ``f`` times its cell size: a coarse cell is usable floor only when all its fine cells are, and
-    occupied when any of them is."""
-    ct = Tray(tray.length_mm, tray.width_mm, tray.mm_per_px * f, tray.margin_mm)
-    rows, cols = ct.shape
-
-    def blocks(g: np.ndarray, fill: bool) -> np.ndarray:
-        out = np.full((rows * f, cols * f), fill, dtype=bool)
-        h, w = min(g.shape[0], rows * f), min(g.shape[1], cols * f)
-        out[:h, :w] = g[:h, :w]
-        return out.reshape(rows, f, cols, f).transpose(0, 2, 1, 3).reshape(rows, cols, f * f)
-
-    floor = None if tray.floor is None else blocks(tray.floor, False).all(axis=2)
-    occ = None if tray.occupied is None else blocks(tray.occupied, True).any(axis=2)
-    return Tray(tray.length_mm, tray.width_mm, tray.mm_per_px * f, tray.margin_mm, floor=floor, occupied=occ)
-
-
-def _coarse_order_search(fps: Sequence[Footprint], tray: Tray, settings: PackSettings, yaw_list: Sequence[float],
-                         objs: Sequence[ObjectKernels], build0: list[int], rank: dict[int, int], pool: EnginePool,
-                         work_budget: float, rng: np.random.Generator, stats: SearchStats,
-                         deadline: float) -> tuple[list[int], Layout, float]:
-    """The long-side-along-x order search on a grid ``COARSE_FACTOR`` times coarser (:func:`coarse_tray`,
-    kernels rasterised at that cell size), then its best ``COARSE_TOP`` orders decoded on ``pool``'s grid with
-    the same decoder. A coarse decode costs about 0.4 of a fine one (its DFTs are a quarter the size), so the
-    search sees about twice the orders; the coarse length ranks the fine one well enough to screen with (seven
-    YCB objects, gap 0, all 5,040 orders: 6 of the 72 coarse-best orders reach the fine optimum of 179 mm, 11
-    of all 5,040 do). Falls back to the search on ``pool``'s grid when the coarse grid would be under 8 cells.
-
-    Returns (best order, its layout on ``pool``'s grid, work spent); the layout is never worse than ``build0``'s.
-    """
-    objs_x = _long_side_along_x(objs)
-    if min(tray.shape) < 8 * COARSE_FACTOR:
-        lay0 = construct(objs_x, build0, rank, pool, Compact())
-        return _order_search(objs, build0, rank, pool, lay0, work_budget, rng, stats, deadline, long_along_x=True)
-    ct = coarse_tray(tray, COARSE_FACTOR)
-    objs_c = _long_side_along_x(object_kernels(fps, ct, settings, yaw_list))
-    pool_c = EnginePool(FeasibilityEngine(ct, pad_for([k for o in objs_c for k in o.kernels])))
-    lay_c = construct(objs_c, build0, rank, pool_c, Compact())
-    keys: dict[tuple[int, ...], tuple[float, ...]] = {}
-    _, _, w = _order_search(objs_c, build0, rank, pool_c, lay_c, COARSE_SHARE * work_budget / COARSE_CHARGE, rng,
-                            stats, deadline=deadline, long_along_x=True, record=keys)
-    w *= COARSE_CHARGE
-    w0 = _pool_work(pool)
-    best_order = list(build0)
-    best_lay: Layout = construct(objs_x, best_order, rank, pool, Compact())
-    best_key = layout_key(pool.full, best_lay)
-    for cand in sorted(keys, key=lambda t: keys[t])[:COARSE_TOP]:
-        if w + _pool_work(pool) - w0 >= work_budget or time.perf_counter() > deadline:
-            break
-        lay = construct(objs_x, list(cand), rank, pool, Compact())
-        key = layout_key(pool.full, lay)
-        if key < best_key:
-            best_order, best_lay, best_key = list(cand), lay, key
-    return best_order, best_lay, w + _pool_work(pool) - w0
 
 
 def _long_side_along_x(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
@@ -658,8 +556,8 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     order_work = 0.0
     if ORDER_SHARE > 0 and len(footprints) > 1:
         cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
-        start0, order_work = _order_phase(footprints, tray, settings, yaw_list, objs, best_build, start0, rank, pool0,
-                                          time_budget_s * WORK_PER_SECOND, np.random.default_rng([seed, 1]), stats,
+        start0, order_work = _order_phase(objs, best_build, start0, rank, pool0, time_budget_s * WORK_PER_SECOND,
+                                          np.random.default_rng([seed, 1]), stats, settings.hand is None,
                                           time.perf_counter() + ORDER_SHARE * cap0)
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
