@@ -39,9 +39,9 @@ Determinism: the search does not stop on the clock. The budget is converted into
 spectrum costs the number of cells of its DFT grid times the phase's factor, ``QUERY_WORK`` in the order search,
 ``INSERT_WORK`` in ruin and recreate, ``SEP_WORK`` in the separator, calibrated so that a second of budget is
 about as long in every phase), so the plan is a function of (footprints, tray, settings, budget, seed) alone,
-on any machine (its rotations are CPU-independent, :mod:`traypack.pack.angles`). A wall-clock safety cap (``wall_cap_s``, default 3 x budget + 2 s) stops a
-run on a much slower machine early; the plan then records ``"stopped_by": "clock"`` and is only as
-deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
+on any machine (its rotations are CPU-independent, :mod:`traypack.pack.angles`). A wall-clock safety cap
+(``wall_cap_s``, default 3 x budget + 2 s) stops a run on a much slower machine early; the plan then records
+``"stopped_by": "clock"`` and is only as deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
 """
 
 from __future__ import annotations
@@ -87,13 +87,6 @@ WORK_PER_SECOND = 2.0e7
 
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
-
-#: The order search decodes without a hand model with the yaws that lay each object long side along x, with one
-#: with every yaw (:func:`_order_phase`). Measured, 12 seeds at 1 s: with the HSR hand the long-side rows were
-#: 2.5-7 mm longer (seven YCB objects, the catalog's seven), the fingers find no room between them. Without a hand
-#: the long-side decoder alone beat a race of three decoders (long side, the same screened on a 2 mm grid, every
-#: yaw) on the seven YCB objects, 48 seeds: 179.9 / 187.4 mm (gap 0 / 2) against 180.9 / 188.4; the catalog's
-#: seven 158.0 / 160.3 against 158.3 / 160.2; ESICUP at 10 s, mean gap 12.40 points against 12.57.
 
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
 #: strip-length reduction takes the rest. At ``ORDER_SHARE``, ruin-and-recreate only runs when the order search
@@ -339,7 +332,6 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
     return feas
 
 
-
 def _pool_work(pool: EnginePool) -> float:
     """Work (DFT-grid cells, see the module docstring) of every query a pool's engines have answered so far."""
     engines = [pool.full, *pool._crops.values()]
@@ -352,8 +344,16 @@ def _order_phase(objs: Sequence[ObjectKernels], build0: list[int], layout0: Layo
                  pool: EnginePool, budget: float, rng: np.random.Generator, stats: SearchStats, long_along_x: bool,
                  deadline: float) -> tuple[Layout, float]:
     """The order search (first phase, ``ORDER_SHARE`` of the work ``budget``): :func:`_order_search` from the
-    constructive building order ``build0``, with the long-side yaws (``long_along_x``) or every yaw. Returns the
-    best layout found (``layout0``, the constructive start, when nothing beats it) and the work spent."""
+    constructive building order ``build0``, with the long-side yaws (``long_along_x``: the caller passes it
+    without a hand model) or every yaw. Returns the best layout found (``layout0``, the constructive start, when
+    nothing beats it) and the work spent.
+
+    Measured, 12 seeds at 1 s: with the HSR hand the long-side rows were 2.5-7 mm longer (seven YCB objects, the
+    catalog's seven): the fingers find no room between them. Without a hand the long-side decoder alone beat a
+    race of three decoders (long side, the same screened on a 2 mm grid, every yaw) on the seven YCB objects, 48
+    seeds: 179.9 / 187.4 mm (gap 0 / 2) against 180.9 / 188.4; the catalog's seven 158.0 / 160.3 against 158.3 /
+    160.2; ESICUP at 10 s, mean gap 12.40 points against 12.57.
+    """
     _, lay, work = _order_search(objs, build0, rank, pool, layout0, ORDER_SHARE * budget, rng, stats,
                                  deadline=deadline, long_along_x=long_along_x)
     return lay, work
