@@ -27,4 +27,7 @@ def rotate(pts: np.ndarray, angle_deg: float) -> np.ndarray:
     c, s = cos_sin(angle_deg)
     pts = np.asarray(pts, dtype=np.float64)
     x, y = pts[..., 0], pts[..., 1]
-    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+    out = np.empty(pts.shape)
+    out[..., 0] = c * x - s * y
+    out[..., 1] = s * x + c * y
+    return out
