@@ -88,6 +88,15 @@ WORK_PER_SECOND = 2.0e7
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
 
+#: The order search's moves pick the two places they change with weights (place index + 1) ** this: a change
+#: late in the order is cheap to decode (the decoder resumes from the first changed place), so the search makes
+#: about twice the moves for the same work. Measured at 1 s, the four cases of the seven YCB objects (gap 0 / 2,
+#: without and with HSR), 48 seeds: 179.6 / 183.1 / 206.0 / 219.0 mm against 179.9 / 187.4 / 213.1 / 218.0
+#: with uniform places (the sum 787.7 against 798.5; bias 2: 790.3, 4: 785.6, 5: 786.7); the catalog's seven,
+#: 48 seeds: the sum 0.4-0.5 mm a case longer (bias 4: 0.9); ESICUP at 10 s: 12.61 points from the published
+#: medians against 12.40 (one run per instance: single instances moved by up to 3 points either way).
+ORDER_LATE_BIAS = 3.0
+
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
 #: strip-length reduction takes the rest. At ``ORDER_SHARE``, ruin-and-recreate only runs when the order search
 #: leaves an object out (it then repairs for the whole budget); otherwise the separator takes the rest: it made
@@ -390,6 +399,8 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     n = len(cur)
     seen = {tuple(cur)}
     every = math.factorial(n) if n <= 8 else math.inf
+    late_p = np.arange(1, n + 1, dtype=float) ** ORDER_LATE_BIAS  # place k of the order: weight k ** bias
+    late_p /= late_p.sum()
     floor_work = 0.0  # every move costs at least one coarse query, so the loop always ends
     while n > 1 and len(seen) < every and _pool_work(pool) - w0 + floor_work < work_budget:
         if time.perf_counter() > deadline:
@@ -398,7 +409,7 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         stats.moves += 1
         floor_work += QUERY_WORK * pool.coarse.dft_shape[0] * pool.coarse.dft_shape[1]
         cand = list(cur)
-        i, j = (int(x) for x in rng.choice(n, size=2, replace=False))
+        i, j = (int(x) for x in rng.choice(n, size=2, replace=False, p=late_p))
         if rng.random() < 0.5:
             cand[i], cand[j] = cand[j], cand[i]
         else:
