@@ -93,8 +93,8 @@ ORDER_SHARE = 0.5
 #: about twice the moves for the same work. Measured at 1 s, the four cases of the seven YCB objects (gap 0 / 2,
 #: without and with HSR), 48 seeds: 179.6 / 183.1 / 206.0 / 219.0 mm against 179.9 / 187.4 / 213.1 / 218.0
 #: with uniform places (the sum 787.7 against 798.5; bias 2: 790.3, 4: 785.6, 5: 786.7); the catalog's seven,
-#: 48 seeds: the sum 0.4-0.5 mm a case longer (bias 4: 0.9); ESICUP at 10 s: 12.61 points from the published
-#: medians against 12.40 (one run per instance: single instances moved by up to 3 points either way).
+#: 48 seeds: 0.4-0.5 mm a case longer (bias 4: 0.9); ESICUP at 60 s: 11.35 points from the published medians
+#: against 10.70 (one run per instance; single instances moved by up to 3 points either way between variants).
 ORDER_LATE_BIAS = 3.0
 
 #: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
