@@ -88,9 +88,11 @@ WORK_PER_SECOND = 2.0e7
 #: Share of the budget spent on the search over building orders (first phase).
 ORDER_SHARE = 0.5
 
-#: The order search's moves pick the two places they change with weights (place index + 1) ** this: a change
-#: late in the order is cheap to decode (the decoder resumes from the first changed place), so the search makes
-#: about twice the moves for the same work. Measured at 1 s, the four cases of the seven YCB objects (gap 0 / 2,
+#: The order search's moves pick the two places they change with weights (place index + 1) ** this: the search
+#: works mostly on the end of the building order, where the rows are completed, and such a change is cheaper to
+#: decode (the decoder resumes from the first changed place). It decodes fewer distinct orders, not more (seven
+#: YCB objects, seeds 0-2, gap 0 and 2: 37-60 in its half second against 64-78 with uniform places; the rest of
+#: its work goes to proposals of orders decoded before, a coarse query each). Measured at 1 s, the four cases of the seven YCB objects (gap 0 / 2,
 #: without and with HSR), 48 seeds: 179.6 / 183.1 / 206.0 / 219.0 mm against 179.9 / 187.4 / 213.1 / 218.0
 #: with uniform places (the sum 787.7 against 798.5; bias 2: 790.3, 4: 785.6, 5: 786.7); the catalog's seven,
 #: 48 seeds: 0.4-0.5 mm a case longer (bias 4: 0.9); ESICUP at 60 s: 11.35 points from the published medians
@@ -406,7 +408,6 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         if time.perf_counter() > deadline:
             stats.stopped_by = "clock"
             break
-        stats.moves += 1
         floor_work += QUERY_WORK * pool.coarse.dft_shape[0] * pool.coarse.dft_shape[1]
         cand = list(cur)
         i, j = (int(x) for x in rng.choice(n, size=2, replace=False, p=late_p))
@@ -416,8 +417,9 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
             cand.insert(j, cand.pop(i))
         key_t = tuple(cand)
         if key_t in seen:
-            continue
+            continue  # an order decoded before: no move (it still costs the floor, so the loop ends)
         seen.add(key_t)
+        stats.moves += 1
         first = next(p for p in range(n) if cand[p] != cur[p])
         resume = next((st for st in cur_states if len(st.prefix) == first), None)
         states: list[BuildState] = [] if resume is None else [st for st in cur_states if len(st.prefix) <= first]
