@@ -13,7 +13,7 @@ Objective (smaller is better, compared lexicographically; see docs/density.md):
 Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUIN_SHARE``, then the rest):
 - the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
   so the result is never worse than it;
-- *order search* (:func:`_order_phase`): local search over the building order (swap two objects, or move one),
+- *order search* (:func:`_order_search`): local search over the building order (swap two objects, or move one),
   each order decoded by the constructive planner itself (coarse-bound pruning, the Compact choice), resumed from
   the first step the move changed. Without a hand model the decoder lays each object long side along x (rows
   across the tray); with a hand model it tries every yaw (the rows leave the fingers no room). The best
@@ -41,7 +41,8 @@ spectrum costs the number of cells of its DFT grid times the phase's factor, ``Q
 about as long in every phase), so the plan is a function of (footprints, tray, settings, budget, seed) alone,
 on any machine (its rotations are CPU-independent, :mod:`traypack.pack.angles`). A wall-clock safety cap
 (``wall_cap_s``, default 3 x budget + 2 s) stops a run on a much slower machine early; the plan then records
-``"stopped_by": "clock"`` and is only as deterministic as the clock. ``time_budget_s`` counts the search only, after the constructive start.
+``"stopped_by": "clock"`` and is only as deterministic as the clock. ``time_budget_s`` counts the search only,
+after the constructive start.
 """
 
 from __future__ import annotations
@@ -64,12 +65,12 @@ from traypack.pack.planner import (
     EnginePool,
     ObjectKernels,
     PackSettings,
-    build_kernels,
     construct,
     construction_orders,
     execution_order,
     layout_key,
     layout_to_plan,
+    object_kernels,
     pad_for,
     plan_objects,
 )
@@ -351,25 +352,6 @@ def _pool_work(pool: EnginePool) -> float:
     return QUERY_WORK * float(fine + coarse)
 
 
-def _order_phase(objs: Sequence[ObjectKernels], build0: list[int], layout0: Layout, rank: dict[int, int],
-                 pool: EnginePool, budget: float, rng: np.random.Generator, stats: SearchStats, long_along_x: bool,
-                 deadline: float) -> tuple[Layout, float]:
-    """The order search (first phase, ``ORDER_SHARE`` of the work ``budget``): :func:`_order_search` from the
-    constructive building order ``build0``, with the long-side yaws (``long_along_x``: the caller passes it
-    without a hand model) or every yaw. Returns the best layout found (``layout0``, the constructive start, when
-    nothing beats it) and the work spent.
-
-    Measured, 12 seeds at 1 s: with the HSR hand the long-side rows were 2.5-7 mm longer (seven YCB objects, the
-    catalog's seven): the fingers find no room between them. Without a hand the long-side decoder alone beat a
-    race of three decoders (long side, the same screened on a 2 mm grid, every yaw) on the seven YCB objects, 48
-    seeds: 179.9 / 187.4 mm (gap 0 / 2) against 180.9 / 188.4; the catalog's seven 158.0 / 160.3 against 158.3 /
-    160.2; ESICUP at 10 s, mean gap 12.40 points against 12.57.
-    """
-    _, lay, work = _order_search(objs, build0, rank, pool, layout0, ORDER_SHARE * budget, rng, stats,
-                                 deadline=deadline, long_along_x=long_along_x)
-    return lay, work
-
-
 def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[int, int], pool: EnginePool,
                   layout0: Layout, work_budget: float, rng: np.random.Generator,
                   stats: SearchStats, deadline: float = math.inf,
@@ -382,6 +364,13 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
     order when it is no worse by (objects left out, used length), or, with probability 0.1, when it is at most
     two cells longer (to leave plateaus). Stops when the work is spent, every order has been tried, or the
     clock passes ``deadline`` (``time.perf_counter()`` seconds). Returns (best order, its layout, work spent).
+
+    :func:`optimise` decodes long side along x without a hand model and with every yaw with one. Measured, 12
+    seeds at 1 s: with the HSR hand the long-side rows were 2.5-7 mm longer (seven YCB objects, the catalog's
+    seven): the fingers find no room between them. Without a hand the long-side decoder alone beat a race of three
+    decoders (long side, the same screened on a 2 mm grid, every yaw) on the seven YCB objects, 48 seeds: 179.9 /
+    187.4 mm (gap 0 / 2) against 180.9 / 188.4; the catalog's seven 158.0 / 160.3 against 158.3 / 160.2; ESICUP at
+    10 s, mean gap 12.40 points against 12.57.
     """
     full = pool.full
     w0 = _pool_work(pool)
@@ -435,17 +424,6 @@ def _order_search(objs: Sequence[ObjectKernels], build0: list[int], rank: dict[i
         if layout_key(full, lay) < best_key:
             best_lay = lay
     return best, best_lay, _pool_work(pool) - w0 + floor_work
-
-
-def object_kernels(fps: Sequence[Footprint], tray: Tray, settings: PackSettings,
-                   yaw_list: Sequence[float]) -> list[ObjectKernels]:
-    """:func:`traypack.pack.planner.build_kernels` of every footprint on ``tray``'s grid, one entry per object
-    (a footprint requested several times is rasterised once and its kernels shared)."""
-    cache: dict[int, ObjectKernels] = {}
-    for fp in fps:
-        if id(fp) not in cache:
-            cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
-    return [cache[id(fp)] for fp in fps]
 
 
 def _long_side_along_x(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
@@ -569,9 +547,12 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     order_work = 0.0
     if ORDER_SHARE > 0 and len(footprints) > 1:
         cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
-        start0, order_work = _order_phase(objs, best_build, start0, rank, pool0, time_budget_s * WORK_PER_SECOND,
-                                          np.random.default_rng([seed, 1]), stats, settings.hand is None,
-                                          time.perf_counter() + ORDER_SHARE * cap0)
+        # without a hand the decoder lays every object long side along x (see _order_search); with one, every yaw
+        _, start0, order_work = _order_search(objs, best_build, rank, pool0, start0,
+                                              ORDER_SHARE * time_budget_s * WORK_PER_SECOND,
+                                              np.random.default_rng([seed, 1]), stats,
+                                              deadline=time.perf_counter() + ORDER_SHARE * cap0,
+                                              long_along_x=settings.hand is None)
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
     full = FeasibilityEngine(tray, pad)

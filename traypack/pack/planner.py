@@ -173,6 +173,17 @@ def pad_for(kernels: Sequence[Kernel]) -> int:
     return pad
 
 
+def object_kernels(fps: Sequence[Footprint], tray: Tray, settings: PackSettings,
+                   yaw_list: Sequence[float]) -> list[ObjectKernels]:
+    """:func:`build_kernels` of every footprint on ``tray``'s grid, one entry per object (a footprint requested
+    several times is rasterised once and its kernels shared)."""
+    cache: dict[int, ObjectKernels] = {}
+    for fp in fps:
+        if id(fp) not in cache:
+            cache[id(fp)] = build_kernels(fp, tray, settings, yaw_list)
+    return [cache[id(fp)] for fp in fps]
+
+
 def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
                  settings: PackSettings | None = None) -> Plan:
     """Plan ``footprints`` onto ``tray`` (default 370 x 290 mm at 1 mm/px) with ``settings``."""
@@ -187,14 +198,7 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
         return plan_fixed_slots(footprints, tray, settings)
     order = execution_order(footprints, settings.order)
     yaw_list = [0.0] if settings.strategy == "first-fit" else yaws(settings.rotations)
-    cache: dict[int, ObjectKernels] = {}
-    objs: list[ObjectKernels] = []
-    for i in range(len(footprints)):
-        fp = footprints[i]
-        key = id(fp)
-        if key not in cache:
-            cache[key] = build_kernels(fp, tray, settings, yaw_list)
-        objs.append(cache[key])
+    objs = object_kernels(footprints, tray, settings, yaw_list)
     t_raster = time.perf_counter()
     engine = FeasibilityEngine(tray, pad_for([k for o in objs for k in o.kernels]))
     rank = {i: r for r, i in enumerate(order)}
