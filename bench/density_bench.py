@@ -17,7 +17,9 @@
    (constructive, then the 1 s optimiser whenever the constructive plan leaves one out: the optimiser never
    places fewer), first-fit, fixed-slots, sparrow (1 s, searched around the default's capacity).
 4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / ROWS`` units per cell
-   (ROWS = 400 by default, `--rows`) and each polygon's mask covering every pixel the polygon touches (conservative);
+   (ROWS = 400 by default, `--rows`), each polygon's mask its tightest cover over 8 x 8 sub-cell positions (every
+   cell whose interior the polygon's interior meets: conservative; `traypack.pack.polygon_mask`), and every plan's
+   placed polygons checked for overlaps independently of the masks (`placed_overlap`, printed);
    density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
    sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
@@ -49,6 +51,7 @@ from ycb_data import SHARED, load_ycb  # noqa: E402
 from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray, plan_objects
 from traypack.pack.optimise import optimise
+from traypack.pack.polygon_mask import placed_overlap, polygon_area, polygon_cover
 from traypack.pack.validate import check_plan
 
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
@@ -208,39 +211,30 @@ def capacity(all_fps: dict[str, Footprint], draws: int, sparrow: bool) -> None:
     print(f"   default plans failing check_plan: {invalid}; target: default within 5% of the best")
 
 
-def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, float, int, float]:
+def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, float, int, float, list[np.ndarray]]:
     """Footprints of one ESICUP instance: (footprints with demand copies, strip height, cell size, rotations,
-    total polygon area). Each mask pixel (mask_px = cell) is set when the polygon touches it (4x supersampled
-    any-fill), so the mask covers the polygon."""
+    total polygon area, each footprint's polygon in its mask's cell coordinates (n, 2): u along columns, v along
+    rows). Each mask is the polygon's tightest cover over 8 x 8 sub-cell positions
+    (:func:`traypack.pack.polygon_mask.polygon_cover`: every cell whose interior the polygon's interior meets)."""
     d = json.loads(path.read_text())
     h = float(d["strip_height"])
     res = h / rows
     fps: list[Footprint] = []
+    polys: list[np.ndarray] = []
     total = 0.0
     rots = 1
     for it in d["items"]:
         poly = np.asarray(it["shape"]["data"], dtype=np.float64)
-        area = 0.5 * abs(float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])))
+        area = polygon_area(poly)
         ori = it.get("allowed_orientations")
-        if ori is None:
-            rots = max(rots, 24)
-        else:
-            rots = max(rots, len(ori))
-        lo = poly.min(axis=0)
-        k = 4
-        q = (poly - lo) / res * k
-        wpx = int(math.ceil(q[:, 0].max() / k)) + 3
-        hpx = int(math.ceil(q[:, 1].max() / k)) + 3
-        up = np.zeros((hpx * k, wpx * k), np.uint8)
-        pts = np.stack([q[:, 0] + k, (hpx * k - k) - q[:, 1]], 1)  # y up -> rows down, 1 px border
-        cv2.fillPoly(up, [np.round(pts * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
-        up = cv2.dilate(up, np.ones((3, 3), np.uint8))
-        mask = up.reshape(hpx, k, wpx, k).max(axis=(1, 3)) > 0
+        rots = max(rots, 24 if ori is None else len(ori))
+        mask, uv = polygon_cover(poly, res)
         fp = Footprint(f"{path.stem}_{it['id']}", mask, res, 1.0)
         for _ in range(int(it["demand"])):
             fps.append(fp)
+            polys.append(uv)
             total += area
-    return fps, h, res, rots, total
+    return fps, h, res, rots, total, polys
 
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
@@ -250,7 +244,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
     diffs, losses = [], []
     for name in names:
         path = SHARED / "esicup" / f"{name}.json"
-        fps, h, res, rots, total = esicup_footprints(path, rows)
+        fps, h, res, rots, total, polys = esicup_footprints(path, rows)
         est = total / h
         length = max(est / 0.45, max(max(f.shape_px) * res for f in fps) * 1.2)
         tray = Tray(length, h, res)
@@ -259,6 +253,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         p = optimise(fps, tray, s, time_budget_s=seconds, seed=0, wall_cap_s=WALL_CAP)
         tn = time.perf_counter() - t
         ok = check_plan(p, fps, tray).ok
+        overlap = placed_overlap(p, fps, polys)
         dens = 100 * total / (p.metrics["used_length_mm"] * h) if p.metrics["placed"] == len(fps) else float("nan")
         sp = float("nan")
         if sparrow:
@@ -280,7 +275,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         ceiling = pub / inflation
         losses.append(pub - ceiling)
         print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
-              f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, {tn:.0f} s, "
+              f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, polygon overlap {overlap:.3g}, {tn:.0f} s, "
               f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
     good = [x for x in diffs if not math.isnan(x)]
     if good:
