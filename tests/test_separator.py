@@ -121,3 +121,60 @@ def test_shrink_and_disrupt_stay_in_range() -> None:
         for k, r0, c0 in d:
             r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
             assert r_lo <= r0 < r_hi and c_lo <= c0 < c_hi
+
+
+def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
+    """The weighted overlap a move of object ``i`` minimises, summed cell by cell (no transforms), plus the
+    separator's tie-breaks: earlier (or, without fingers, all) objects' depth weights under i's hit, later
+    objects' hits on i's depth weights, pre-occupied cells at BIG."""
+    from traypack.pack.separator import BIG, LEFT_BIAS
+
+    kh, kw = k.shape
+    cost = float(BIG) * float(np.count_nonzero(sep.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
+    for j in sep.placeable:
+        if j == i:
+            continue
+        kj, rj, cj = lay[j]
+        g = np.zeros(sep.eng.grid_shape, np.float32)
+        w = sep.w.get((min(i, j), max(i, j)), 1.0)
+        if sep.symmetric or sep.rank[j] < sep.rank[i]:
+            g[rj : rj + kj.shape[0], cj : cj + kj.shape[1]] = sep.depth(kj)
+            cost += w * float(g[r0 : r0 + kh, c0 : c0 + kw][k.hit].sum())
+        else:
+            g[rj : rj + kj.shape[0], cj : cj + kj.shape[1]] = kj.hit
+            cost += w * float((g[r0 : r0 + kh, c0 : c0 + kw] * sep.depth(k)).sum())
+    cost = 0.0 if cost < 0.5 else cost
+    return cost + LEFT_BIAS * (c0 + k.bbox[1]) - 1e-6 * (r0 + k.bbox[3])
+
+
+@pytest.mark.parametrize("hand,gap", [(None, 0.0), (HAND, 2.0)])
+def test_local_move_is_the_best_position_in_its_window(hand, gap) -> None:
+    sep, eng, objs, spent = _separator(hand, gap)
+    sep.yaw_samples = 0  # the current kernel only, so the brute force sees the same candidates
+    p = eng.pad
+    rng = np.random.default_rng(5)
+    overlapping = 0
+    for trial in range(10):
+        # piled in a corner, so every window holds overlaps
+        lay = [sep.clamp((o.kernels[int(rng.integers(len(o.kernels)))], p + int(rng.integers(0, 30)),
+                          p + int(rng.integers(0, 40)))) for o in objs]
+        i = trial % len(objs)
+        sep.w = {(min(i, j), max(i, j)): 1.0 + 0.7 * j for j in range(len(objs)) if j != i}  # guided-search weights
+        k, r0, c0 = lay[i]
+        limit = p + 140
+        radius = 6
+        n0 = len(spent)
+        k2, r2, c2 = sep.move_local(lay, i, limit, rng, radius)
+        assert k2 is k and len(spent) > n0
+        assert abs(r2 - r0) <= radius and abs(c2 - c0) <= radius and c2 + k.bbox[1] <= limit
+        r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
+        window = [(r, c) for r in range(max(r_lo, r0 - radius), min(r_hi, r0 + radius + 1))
+                  for c in range(max(c_lo, c0 - radius), min(c_hi, c0 + radius + 1)) if c + k.bbox[1] <= limit]
+        best = min(_brute_score(sep, lay, i, k, r, c) for r, c in window)
+        overlapping += best > 0.5
+        assert _brute_score(sep, lay, i, k, r2, c2) == pytest.approx(best, abs=1e-3)
+        # a window over the whole grid finds what the global (DFT) move finds
+        kg, rg, cg = sep.move(lay, i, limit, rng)
+        kl, rl, cl = sep.move_local(lay, i, limit, rng, 10**6)
+        assert _brute_score(sep, lay, i, kl, rl, cl) == pytest.approx(_brute_score(sep, lay, i, kg, rg, cg), abs=1e-3)
+    assert overlapping >= 3  # windows where no position is free were part of it

@@ -38,6 +38,19 @@ W_MAX = 1.0e3  #: largest pair weight
 LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
 STRIKES = 2  #: separation: restarts from the least-overlap layout before giving up
 NO_IMPROVE = 10  #: separation: iterations without a new least overlap before a strike
+#: Share of a separation's moves that are local (:meth:`Separator.move_local`: the positions within
+#: ``LOCAL_RADIUS`` x the grid's rows, at least 4 cells, of the current one), the rest global (every position).
+#: ESICUP at 60 s, 400 cells: mean gap to sparrow's published medians 7.60 points at 0.5 (radius 0.05) against
+#: 8.16 with global moves only, 7.69 at 0.8; seven YCB objects, 48 seeds at 1 s (gap 0 / 2, without and with
+#: HSR): 179.4 / 183.0 / 205.8 / 217.8 mm against 179.6 / 183.1 / 206.0 / 219.0.
+LOCAL_P = 0.5
+LOCAL_RADIUS = 0.05
+#: A local move is charged LOCAL_WORK per window cell plus LOCAL_FIXED + LOCAL_PER_OBJECT x objects cells (its
+#: bookkeeping), against one cell per DFT-grid cell of a global move (fitted to the time per move on four ESICUP
+#: instances, 20-99 objects: 0.5-1.3 ms a local move, 1.5-6.6 ms a global one)
+LOCAL_WORK = 2.2
+LOCAL_FIXED = 3.3e4
+LOCAL_PER_OBJECT = 670.0
 
 
 def depth_weights(core: np.ndarray) -> np.ndarray:
@@ -86,6 +99,7 @@ class Separator:
         # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
         # so a move weighs every other object's depth against its own hit (one channel, one DFT less per yaw)
         self.symmetric = all(k.fingers is None for ks in kernels for k in ks)
+        self.radius = max(4, int(round(LOCAL_RADIUS * engine.grid_shape[0])))
 
     # -- pieces ------------------------------------------------------------------------------------------------
     def spec(self, k: Kernel, part: str) -> np.ndarray:
@@ -207,6 +221,82 @@ class Separator:
             return cur
         return best[1], int(best[2]), int(best[3])
 
+    def move_local(self, lay: Layout, i: int, limit: int, rng: np.random.Generator,
+                   radius: int) -> tuple[Kernel, int, int]:
+        """Like :meth:`move`, over the positions within ``radius`` cells of the object's current one (its
+        centroid kept for another yaw): the weighted overlap of one window of the grid around it (the other
+        objects drawn into it once), by direct correlation (``cv2.matchTemplate``) instead of a DFT of the
+        whole grid."""
+        eng = self.eng
+        cur = lay[i]
+        assert cur is not None
+        k0, r0, c0 = cur
+        base = self.kernels[i]
+        n = min(self.yaw_samples, len(base))
+        cands = [k0] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not k0]
+        spans = []  # (kernel, r_lo, r_hi, c_lo, c_hi): top-left positions of each candidate
+        for k in cands:
+            rng_ = eng.valid_range(k)
+            if rng_ is None:
+                continue
+            rc = int(round(r0 + k0.cy - k.cy))
+            cc = int(round(c0 + k0.cx - k.cx))
+            r_lo, r_hi = max(rng_[0], rc - radius), min(rng_[1], rc + radius + 1)
+            c_lo, c_hi = max(rng_[2], cc - radius), min(rng_[3], cc + radius + 1, limit - k.bbox[1] + 1)
+            if r_hi > r_lo and c_hi > c_lo:
+                spans.append((k, r_lo, r_hi, c_lo, c_hi))
+        if not spans:
+            return cur
+        # the grid window every candidate's positions touch
+        R0 = min(sp[1] for sp in spans)
+        R1 = max(sp[2] - 1 + sp[0].shape[0] for sp in spans)
+        C0 = min(sp[3] for sp in spans)
+        C1 = max(sp[4] - 1 + sp[0].shape[1] for sp in spans)
+        ge = self.base_f[R0:R1, C0:C1].copy()
+        gl = np.zeros_like(ge)
+        any_l = False
+        for j in self.placeable:
+            if j == i:
+                continue
+            kj, rj, cj = lay[j]  # type: ignore[misc]
+            hj, wj = kj.shape
+            a0, a1, b0, b1 = max(R0, rj), min(R1, rj + hj), max(C0, cj), min(C1, cj + wj)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            w = np.float32(self.w.get((min(i, j), max(i, j)), 1.0))
+            src = (slice(a0 - rj, a1 - rj), slice(b0 - cj, b1 - cj))
+            dst = (slice(a0 - R0, a1 - R0), slice(b0 - C0, b1 - C0))
+            if self.symmetric or self.rank[j] < self.rank[i]:
+                ge[dst] += w * self.depth(kj)[src]
+            else:
+                gl[dst] += w * kj.hit[src]
+                any_l = True
+        walls = None if eng.tray.walls_are_box else eng.walls[R0:R1, C0:C1].astype(np.float32)
+        self.charge(LOCAL_FIXED + LOCAL_PER_OBJECT * len(self.placeable))
+        best: tuple[float, Kernel, int, int] | None = None
+        for k, r_lo, r_hi, c_lo, c_hi in spans:
+            kh, kw = k.shape
+            win = (slice(r_lo - R0, r_hi - 1 + kh - R0), slice(c_lo - C0, c_hi - 1 + kw - C0))
+            cost = cv2.matchTemplate(ge[win], k.hit.astype(np.float32), cv2.TM_CCORR)
+            cells = float((r_hi - r_lo + kh - 1) * (c_hi - c_lo + kw - 1))
+            if any_l:
+                cost += cv2.matchTemplate(gl[win], self.depth(k), cv2.TM_CCORR)
+                cells *= 2
+            if walls is not None:
+                cost += np.float32(BIG) * cv2.matchTemplate(walls[win], k.core.astype(np.float32), cv2.TM_CCORR)
+            self.charge(LOCAL_WORK * cells)
+            cost = np.where(cost < 0.5, 0.0, cost)
+            cols = np.arange(c_lo, c_hi) + k.bbox[1]
+            rows = np.arange(r_lo, r_hi) + k.bbox[3]
+            score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
+            jj = int(np.argmin(score))
+            rr, cc_ = divmod(jj, score.shape[1])
+            v = float(score[rr, cc_])
+            if best is None or v < best[0]:
+                best = (v, k, r_lo + rr, c_lo + cc_)
+        assert best is not None
+        return best[1], int(best[2]), int(best[3])
+
     def _depth_spec(self, k: Kernel) -> np.ndarray:
         """Spectrum of kernel ``k``'s depth weights (the cached :meth:`depth`), computed once."""
         v = self._depth_specs.get(id(k))
@@ -238,7 +328,10 @@ class Separator:
                 colliding = [i for i in self.placeable if per[i] > 0]
                 rng.shuffle(colliding)
                 for i in colliding:
-                    lay[i] = self.move(lay, i, limit, rng)
+                    if LOCAL_P > 0 and rng.random() < LOCAL_P:
+                        lay[i] = self.move_local(lay, i, limit, rng, self.radius)
+                    else:
+                        lay[i] = self.move(lay, i, limit, rng)
                 per, pairs, total = self.losses(lay)
                 for key in set(self.w) | set(pairs):  # guided local search weights
                     if key in pairs:
