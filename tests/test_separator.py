@@ -131,6 +131,8 @@ def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
 
     kh, kw = k.shape
     cost = float(BIG) * float(np.count_nonzero(sep.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
+    if not sep.eng.tray.walls_are_box:  # a floor image: its unusable cells under the core
+        cost += float(BIG) * float(np.count_nonzero(sep.eng.walls[r0 : r0 + kh, c0 : c0 + kw] & k.core))
     for j in sep.placeable:
         if j == i:
             continue
@@ -147,9 +149,18 @@ def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
     return cost + LEFT_BIAS * (c0 + k.bbox[1]) - 1e-6 * (r0 + k.bbox[3])
 
 
-@pytest.mark.parametrize("hand,gap", [(None, 0.0), (HAND, 2.0)])
-def test_local_move_is_the_best_position_in_its_window(hand, gap) -> None:
-    sep, eng, objs, spent = _separator(hand, gap)
+def _notched_tray() -> Tray:
+    """160 x 120 mm with a divider across part of the floor and a pre-occupied block (1 mm cells)."""
+    floor = np.ones((120, 160), dtype=bool)
+    floor[40:46, 20:90] = False
+    occ = np.zeros((120, 160), dtype=bool)
+    occ[5:25, 30:50] = True
+    return Tray(160.0, 120.0, floor=floor, occupied=occ)
+
+
+@pytest.mark.parametrize("hand,gap,notched", [(None, 0.0, False), (HAND, 2.0, False), (None, 0.0, True)])
+def test_local_move_is_the_best_position_in_its_window(hand, gap, notched) -> None:
+    sep, eng, objs, spent = _separator(hand, gap, _notched_tray() if notched else None)
     sep.yaw_samples = 0  # the current kernel only, so the brute force sees the same candidates
     p = eng.pad
     rng = np.random.default_rng(5)
