@@ -10,7 +10,7 @@ Objective (smaller is better, compared lexicographically; see docs/density.md):
 2. the used length along x from the origin side (mm, the rightmost footprint cell),
 3. minus the area of the largest free axis-aligned rectangle (mm²).
 
-Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUIN_SHARE``, then the rest):
+Search, in three phases (shares of the budget: :func:`order_share`, then the rest):
 - the start is exactly the constructive plan of :func:`traypack.pack.planner.plan_objects` (default strategy),
   so the result is never worse than it;
 - *order search* (:func:`_order_search`): local search over the building order (swap two objects, or move one),
@@ -18,8 +18,8 @@ Search, in three phases (shares of the budget: ``ORDER_SHARE``, then up to ``RUI
   the first step the move changed. Without a hand model the decoder lays each object long side along x (rows
   across the tray); with a hand model it tries every yaw (the rows leave the fingers no room). The best
   layout becomes the start of the next phases;
-- *ruin and recreate* (only while an object is left out, or up to ``RUIN_SHARE`` when it is above
-  ``ORDER_SHARE``), moves of three kinds:
+- *ruin and recreate* (for the whole budget while an object is left out; otherwise only up to the order
+  search's share, i.e. when the order search ended early, having decoded every order), moves of three kinds:
   - a *compress* move sets the strip limit one cell below the current used length, removes every object that
     reaches past it (plus up to two random others) and re-inserts them in a random order with a fast version of
     the Compact strategy (smallest used length, then contact with walls and neighbours), under the limit;
@@ -86,8 +86,14 @@ from traypack.plan import Plan
 #: 1 s budget takes about 1 s of search there; the result does not depend on the machine's speed).
 WORK_PER_SECOND = 2.0e7
 
-#: Share of the budget spent on the search over building orders (first phase).
+#: Share of the budget spent on the search over building orders (first phase), for lists of up to
+#: ``LONG_LIST`` objects; longer lists give it ``ORDER_SHARE_LONG``: their order search stalls early (ESICUP at
+#: 60 s, 12-99 objects: the same density at 0.3 as at 0.5 on five of ten instances), and the separator makes more
+#: of the rest (mean gap to sparrow's published medians 6.95 points against 7.55 at 0.5). On the seven YCB objects
+#: 0.3 was worse (48 seeds at 1 s: 207.5 / 219.7 mm with HSR at gap 0 / 2 against 205.8 / 217.8).
 ORDER_SHARE = 0.5
+ORDER_SHARE_LONG = 0.3
+LONG_LIST = 16
 
 #: The order search's moves pick the two places they change with weights (place index + 1) ** this: the search
 #: works mostly on the end of the building order, where the rows are completed, and such a change is cheaper to
@@ -100,12 +106,15 @@ ORDER_SHARE = 0.5
 #: against 10.70 (one run per instance; single instances moved by up to 3 points either way between variants).
 ORDER_LATE_BIAS = 3.0
 
-#: Share of the budget by which ruin-and-recreate ends (after the order search), before the separator's
-#: strip-length reduction takes the rest. At ``ORDER_SHARE``, ruin-and-recreate only runs when the order search
-#: leaves an object out (it then repairs for the whole budget); otherwise the separator takes the rest: it made
-#: more of the same budget (seven YCB objects, gap 0 and 2, with and without the HSR hand, 12 seeds: the means
-#: 0.2-2.3 mm shorter).
-RUIN_SHARE = 0.5
+#: Ruin-and-recreate ends at the order search's share of the budget (:func:`order_share`), so it only runs when
+#: the order search ended early (every order decoded) or left an object out (it then repairs for the whole
+#: budget); otherwise the separator takes the rest: it made more of the same budget than ruin-and-recreate up to three quarters (seven
+#: YCB objects, gap 0 and 2, with and without the HSR hand, 12 seeds: the means 0.2-2.3 mm shorter).
+
+
+def order_share(n: int) -> float:
+    """Share of the budget of the order search (and the end of ruin and recreate) for a list of ``n`` objects."""
+    return ORDER_SHARE if n <= LONG_LIST else ORDER_SHARE_LONG
 
 #: Work per DFT-grid cell of one all-positions query of the constructive planner (its spectra, strategy and
 #: bookkeeping included), so that a second of budget is about as long in every phase (measured, seven YCB
@@ -545,13 +554,14 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     assert best_key is not None
     stats.start_used_length_mm = float(max(best_key[1] - pad0, 0)) * tray.mm_per_px  # the constructive start
     order_work = 0.0
-    if ORDER_SHARE > 0 and len(footprints) > 1:
+    share = order_share(len(footprints))
+    if share > 0 and len(footprints) > 1:
         cap0 = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
         # without a hand the decoder lays every object long side along x (see _order_search); with one, every yaw
         _, start0, order_work = _order_search(objs, best_build, rank, pool0, start0,
-                                              ORDER_SHARE * time_budget_s * WORK_PER_SECOND,
+                                              share * time_budget_s * WORK_PER_SECOND,
                                               np.random.default_rng([seed, 1]), stats,
-                                              deadline=time.perf_counter() + ORDER_SHARE * cap0,
+                                              deadline=time.perf_counter() + share * cap0,
                                               long_along_x=settings.hand is None)
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
@@ -573,7 +583,7 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
         best_missing = cur_missing
         best_proxy = cur_proxy
         temp0 = 0.02
-        rr_budget = budget if cur_missing else RUIN_SHARE * budget
+        rr_budget = budget if cur_missing else share * budget
         while search.work < rr_budget:
             if time.perf_counter() - t_start > cap:
                 stats.stopped_by = "clock"

@@ -36,8 +36,13 @@ W_UP = 1.3  #: guided local search: weight multiplier of a pair that still overl
 W_DECAY = 0.95  #: and of a pair that does not (down to 1)
 W_MAX = 1.0e3  #: largest pair weight
 LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
-STRIKES = 2  #: separation: restarts from the least-overlap layout before giving up
-NO_IMPROVE = 10  #: separation: iterations without a new least overlap before a strike
+#: A separation restarts STRIKES times from its least-overlap layout, each after NO_IMPROVE rounds without a new
+#: least overlap. 4 and 30 (2 and 10 before): seven YCB objects, 48 seeds at 1 s, 179.3 / 183.0 / 205.5 / 217.3
+#: mm (gap 0 / 2, without and with HSR; <= 179 mm at gap 0 in 39 of 48 seeds) against 179.4 / 183.0 / 205.8 /
+#: 217.8 (26 of 48); ESICUP at 60 s 7.55 points against 7.60 (with the order search's share at 0.3 for long
+#: lists: 6.95 against 7.42).
+STRIKES = 4
+NO_IMPROVE = 30
 #: Share of a separation's moves that are local (:meth:`Separator.move_local`: the positions within
 #: ``LOCAL_RADIUS`` x the grid's rows, at least 4 cells, of the current one), the rest global (every position).
 #: ESICUP at 60 s, 400 cells: mean gap to sparrow's published medians 7.60 points at 0.5 (radius 0.05) against
