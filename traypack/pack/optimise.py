@@ -87,12 +87,13 @@ from traypack.plan import Plan
 WORK_PER_SECOND = 2.0e7
 
 #: Share of the budget spent on the search over building orders (first phase), for lists of up to
-#: ``LONG_LIST`` objects; longer lists give it ``ORDER_SHARE_LONG``: their order search stalls early (ESICUP at
-#: 60 s, 12-99 objects: the same density at 0.3 as at 0.5 on five of ten instances), and the separator makes more
-#: of the rest (mean gap to sparrow's published medians 6.95 points against 7.55 at 0.5). On the seven YCB objects
-#: 0.3 was worse (48 seeds at 1 s: 207.5 / 219.7 mm with HSR at gap 0 / 2 against 205.8 / 217.8).
+#: ``LONG_LIST`` objects; longer lists give it ``ORDER_SHARE_LONG``: their order search stalls early, and the
+#: separator makes more of the rest (ESICUP at 60 s, 20-99 objects: mean gap to sparrow's published medians
+#: 7.55 points at 0.5, 7.02 at 0.3, 6.85 at 0.15; at 0.3 and 0.15 six of the nine long instances ended equal).
+#: On the seven YCB objects 0.3 was worse (48 seeds at 1 s: 207.5 / 219.7 mm with HSR at gap 0 / 2 against
+#: 205.8 / 217.8).
 ORDER_SHARE = 0.5
-ORDER_SHARE_LONG = 0.3
+ORDER_SHARE_LONG = 0.15
 LONG_LIST = 16
 
 #: The order search's moves pick the two places they change with weights (place index + 1) ** this: the search
