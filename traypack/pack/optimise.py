@@ -107,15 +107,15 @@ LONG_LIST = 16
 #: against 10.70 (one run per instance; single instances moved by up to 3 points either way between variants).
 ORDER_LATE_BIAS = 3.0
 
-#: Ruin-and-recreate ends at the order search's share of the budget (:func:`order_share`), so it only runs when
-#: the order search ended early (every order decoded) or left an object out (it then repairs for the whole
-#: budget); otherwise the separator takes the rest: it made more of the same budget than ruin-and-recreate up to three quarters (seven
-#: YCB objects, gap 0 and 2, with and without the HSR hand, 12 seeds: the means 0.2-2.3 mm shorter).
-
 
 def order_share(n: int) -> float:
-    """Share of the budget of the order search (and the end of ruin and recreate) for a list of ``n`` objects."""
+    """Share of the budget of the order search for a list of ``n`` objects (``ORDER_SHARE`` or
+    ``ORDER_SHARE_LONG``). Ruin and recreate ends at the same share, so it only runs when the order search ended
+    early (every order decoded) or left an object out (it then repairs for the whole budget); otherwise the
+    separator takes the rest: it made more of the same budget than ruin and recreate up to three quarters (seven
+    YCB objects, gap 0 and 2, with and without the HSR hand, 12 seeds: the means 0.2-2.3 mm shorter)."""
     return ORDER_SHARE if n <= LONG_LIST else ORDER_SHARE_LONG
+
 
 #: Work per DFT-grid cell of one all-positions query of the constructive planner (its spectra, strategy and
 #: bookkeeping included), so that a second of budget is about as long in every phase (measured, seven YCB
