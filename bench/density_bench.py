@@ -215,7 +215,9 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     """Footprints of one ESICUP instance: (footprints with demand copies, strip height, cell size, rotations,
     total polygon area, each footprint's polygon in its mask's cell coordinates (n, 2): u along columns, v along
     rows). Each mask is the polygon's tightest cover over 8 x 8 sub-cell positions
-    (:func:`traypack.pack.polygon_mask.polygon_cover`: every cell whose interior the polygon's interior meets)."""
+    (:func:`traypack.pack.polygon_mask.polygon_cover`: every cell whose interior the polygon's interior meets).
+    The covers hold their polygons at quarter turns only (all ten instances allow 0/180 or 0/90/180/270 deg); at
+    other yaws the printed polygon overlap would show it."""
     d = json.loads(path.read_text())
     h = float(d["strip_height"])
     res = h / rows
