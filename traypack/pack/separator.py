@@ -169,6 +169,25 @@ class Separator:
                     total += o
         return per, pairs, total
 
+    def _candidates(self, cur: tuple[Kernel, int, int], i: int, rng: np.random.Generator) -> list[Kernel]:
+        """Kernels a move of object ``i`` tries: its current one and ``yaw_samples`` random others."""
+        base = self.kernels[i]
+        n = min(self.yaw_samples, len(base))
+        return [cur[0]] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not cur[0]]
+
+    @staticmethod
+    def _least(cost: np.ndarray, k: Kernel, r_lo: int, c_lo: int) -> tuple[float, int, int]:
+        """(score, r0, c0) of the best top-left position in ``cost`` (float (nr, nc), weighted overlaps of the
+        positions from (r_lo, c_lo)): overlaps under 0.5 count as none (DFT noise), then the left bias and, among
+        equals, the lower row."""
+        cost = np.where(cost < 0.5, 0.0, cost)
+        cols = np.arange(c_lo, c_lo + cost.shape[1]) + k.bbox[1]
+        rows = np.arange(r_lo, r_lo + cost.shape[0]) + k.bbox[3]
+        score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
+        j = int(np.argmin(score))
+        rr, cc = divmod(j, score.shape[1])
+        return float(score[rr, cc]), r_lo + rr, c_lo + cc
+
     # -- one move ----------------------------------------------------------------------------------------------
     def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
         """Object ``i``'s least weighted-overlap position with its right edge at most ``limit`` (padded column,
@@ -195,11 +214,8 @@ class Separator:
         self.charge((2 if any_l else 1) * self.cell_cost)
         cur = lay[i]
         assert cur is not None
-        base = self.kernels[i]
-        n = min(self.yaw_samples, len(base))
-        cands = [cur[0]] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not cur[0]]
         best: tuple[float, Kernel, int, int] | None = None
-        for k in cands:
+        for k in self._candidates(cur, i, rng):
             rng_ = eng.valid_range(k)
             if rng_ is None:
                 continue
@@ -214,16 +230,9 @@ class Separator:
                 prod += np.float32(BIG) * cv2.mulSpectrums(self.walls_spec, self.spec(k, "core"), 0, conjB=True)
             corr = cv2.dft(prod, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
             self.charge(self.cell_cost)
-            cost = corr[r_lo:r_hi, c_lo:c_hi]
-            cost = np.where(cost < 0.5, 0.0, cost)
-            cols = np.arange(c_lo, c_hi) + k.bbox[1]
-            rows = np.arange(r_lo, r_hi) + k.bbox[3]
-            score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
-            j = int(np.argmin(score))
-            rr, cc = divmod(j, score.shape[1])
-            v = float(score[rr, cc])
+            v, r, c = self._least(corr[r_lo:r_hi, c_lo:c_hi], k, r_lo, c_lo)
             if best is None or v < best[0]:
-                best = (v, k, r_lo + rr, c_lo + cc)
+                best = (v, k, r, c)
         if best is None:
             return cur
         return best[1], int(best[2]), int(best[3])
@@ -238,11 +247,8 @@ class Separator:
         cur = lay[i]
         assert cur is not None
         k0, r0, c0 = cur
-        base = self.kernels[i]
-        n = min(self.yaw_samples, len(base))
-        cands = [k0] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not k0]
         spans = []  # (kernel, r_lo, r_hi, c_lo, c_hi): top-left positions of each candidate
-        for k in cands:
+        for k in self._candidates(cur, i, rng):
             rng_ = eng.valid_range(k)
             if rng_ is None:
                 continue
@@ -292,15 +298,9 @@ class Separator:
             if walls is not None:
                 cost += np.float32(BIG) * cv2.matchTemplate(walls[win], k.core.astype(np.float32), cv2.TM_CCORR)
             self.charge(LOCAL_WORK * cells)
-            cost = np.where(cost < 0.5, 0.0, cost)
-            cols = np.arange(c_lo, c_hi) + k.bbox[1]
-            rows = np.arange(r_lo, r_hi) + k.bbox[3]
-            score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
-            jj = int(np.argmin(score))
-            rr, cc_ = divmod(jj, score.shape[1])
-            v = float(score[rr, cc_])
+            v, r, c = self._least(cost, k, r_lo, c_lo)
             if best is None or v < best[0]:
-                best = (v, k, r_lo + rr, c_lo + cc_)
+                best = (v, k, r, c)
         assert best is not None
         return best[1], int(best[2]), int(best[3])
 
