@@ -47,10 +47,11 @@ NO_IMPROVE = 30
 #: ``LOCAL_RADIUS`` x the grid's rows, at least 4 cells, of the current one), the rest global (every position).
 #: ESICUP at 60 s, 400 cells, mean gap to sparrow's published medians: with 2 strikes of 10 rounds, 7.60 points
 #: at 0.5 (radius 0.05) against 8.16 with global moves only and 7.69 at 0.8; with the final strikes and shares,
-#: 6.75 at 0.7 against 6.85 at 0.5. Seven YCB objects, 48 seeds at 1 s (gap 0 / 2, without and with HSR):
-#: 179.4 / 183.0 / 205.8 / 217.8 mm at 0.5 against 179.6 / 183.1 / 206.0 / 219.0 without; with the final
-#: strikes 179.3 / 183.0 / 205.4 / 216.6 at 0.7 against 179.3 / 183.0 / 205.5 / 217.3 at 0.5.
-LOCAL_P = 0.7
+#: 6.56 at 0.85 against 6.75 at 0.7 and 6.85 at 0.5 (radius 0.1 at 0.7: 6.86). Seven YCB objects, 48 seeds at
+#: 1 s (gap 0 / 2, without and with HSR): 179.4 / 183.0 / 205.8 / 217.8 mm at 0.5 against 179.6 / 183.1 / 206.0 /
+#: 219.0 without; with the final strikes 179.4 / 183.0 / 205.4 / 215.3 at 0.85, 179.3 / 183.0 / 205.4 / 216.6 at
+#: 0.7, 179.3 / 183.0 / 205.5 / 217.3 at 0.5.
+LOCAL_P = 0.85
 LOCAL_RADIUS = 0.05
 #: A local move is charged LOCAL_WORK per window cell plus LOCAL_FIXED + LOCAL_PER_OBJECT x objects cells (its
 #: bookkeeping), against one cell per DFT-grid cell of a global move (fitted to the time per move on four ESICUP
