@@ -189,27 +189,40 @@ class Separator:
         rr, cc = divmod(j, score.shape[1])
         return float(score[rr, cc]), r_lo + rr, c_lo + cc
 
+    def _others(self, lay: Layout, i: int, R0: int, R1: int, C0: int, C1: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The other objects drawn into the grid window rows [R0, R1) x columns [C0, C1), as a move of object ``i``
+        weighs them: (earlier objects' depth weights, and pre-occupied cells at BIG, against i's hit; later
+        objects' hits against i's depth weights, float32 (R1 - R0, C1 - C0) each; whether any later object is
+        drawn). Without finger zones every other object counts as earlier (one channel). Each object carries its
+        pair's guided-search weight."""
+        ge = self.base_f[R0:R1, C0:C1].copy()
+        gl = np.zeros_like(ge)
+        any_l = False
+        for j in self.placeable:
+            if j == i:
+                continue
+            kj, rj, cj = lay[j]  # type: ignore[misc]
+            hj, wj = kj.shape
+            a0, a1, b0, b1 = max(R0, rj), min(R1, rj + hj), max(C0, cj), min(C1, cj + wj)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            w = np.float32(self.w.get((min(i, j), max(i, j)), 1.0))
+            src = (slice(a0 - rj, a1 - rj), slice(b0 - cj, b1 - cj))
+            dst = (slice(a0 - R0, a1 - R0), slice(b0 - C0, b1 - C0))
+            if self.symmetric or self.rank[j] < self.rank[i]:
+                ge[dst] += w * self.depth(kj)[src]
+            else:
+                gl[dst] += w * kj.hit[src]
+                any_l = True
+        return ge, gl, any_l
+
     # -- one move ----------------------------------------------------------------------------------------------
     def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
         """Object ``i``'s least weighted-overlap position with its right edge at most ``limit`` (padded column,
         exclusive): every position, at its current yaw and ``yaw_samples`` random others."""
         eng = self.eng
-        gs = eng.grid_shape
-        ge = self.base_f.copy()  # earlier objects' cores, depth-weighted: against i's hit
-        gl = np.zeros(gs, dtype=np.float32)  # later objects' hits: against i's core (depth-weighted below)
-        any_l = False
-        for j in self.placeable:
-            if j == i:
-                continue
-            k, r0, c0 = lay[j]  # type: ignore[misc]
-            kh, kw = k.shape
-            w = np.float32(self.w.get((min(i, j), max(i, j)), 1.0))
-            win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
-            if self.symmetric or self.rank[j] < self.rank[i]:
-                ge[win] += w * self.depth(k)
-            else:
-                gl[win] += w * k.hit
-                any_l = True
+        gh, gw = eng.grid_shape
+        ge, gl, any_l = self._others(lay, i, 0, gh, 0, gw)
         se = real_spectrum(ge, eng.dft_shape)
         sl = real_spectrum(gl, eng.dft_shape) if any_l else None
         self.charge((2 if any_l else 1) * self.cell_cost)
@@ -266,25 +279,7 @@ class Separator:
         R1 = max(sp[2] - 1 + sp[0].shape[0] for sp in spans)
         C0 = min(sp[3] for sp in spans)
         C1 = max(sp[4] - 1 + sp[0].shape[1] for sp in spans)
-        ge = self.base_f[R0:R1, C0:C1].copy()
-        gl = np.zeros_like(ge)
-        any_l = False
-        for j in self.placeable:
-            if j == i:
-                continue
-            kj, rj, cj = lay[j]  # type: ignore[misc]
-            hj, wj = kj.shape
-            a0, a1, b0, b1 = max(R0, rj), min(R1, rj + hj), max(C0, cj), min(C1, cj + wj)
-            if a1 <= a0 or b1 <= b0:
-                continue
-            w = np.float32(self.w.get((min(i, j), max(i, j)), 1.0))
-            src = (slice(a0 - rj, a1 - rj), slice(b0 - cj, b1 - cj))
-            dst = (slice(a0 - R0, a1 - R0), slice(b0 - C0, b1 - C0))
-            if self.symmetric or self.rank[j] < self.rank[i]:
-                ge[dst] += w * self.depth(kj)[src]
-            else:
-                gl[dst] += w * kj.hit[src]
-                any_l = True
+        ge, gl, any_l = self._others(lay, i, R0, R1, C0, C1)
         walls = None if eng.tray.walls_are_box else eng.walls[R0:R1, C0:C1].astype(np.float32)
         self.charge(LOCAL_FIXED + LOCAL_PER_OBJECT * len(self.placeable))
         best: tuple[float, Kernel, int, int] | None = None
