@@ -18,6 +18,22 @@ from traypack.pack.angles import cos_sin
 from traypack.plan import Plan
 
 
+def centres_inside(poly_uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bool (h, w): the cells whose centre (c + 0.5, r + 0.5) lies inside the polygon (even-odd rule, crossings of
+    a ray toward -u). ``poly_uv``: float (n, 2) vertices in cell units (u along columns, v along rows)."""
+    h, w = shape
+    p = np.asarray(poly_uv, dtype=np.float64)
+    n = len(p)
+    out = np.zeros((h, w), dtype=bool)
+    cy = (np.arange(h) + 0.5)[:, None]
+    cx = (np.arange(w) + 0.5)[None, :]
+    for k in range(n):
+        (x0, y0), (x1, y1) = p[k], p[(k + 1) % n]
+        if y0 != y1:
+            out ^= ((y0 > cy) != (y1 > cy)) & (cx < x0 + (cy - y0) * (x1 - x0) / (y1 - y0))
+    return out
+
+
 def cover_cells(poly_uv: np.ndarray, shape: tuple[int, int], tol: float = 1e-9) -> np.ndarray:
     """Bool (h, w): the cells whose open square [c, c+1] x [r, r+1] meets the polygon's interior.
 
@@ -34,15 +50,7 @@ def cover_cells(poly_uv: np.ndarray, shape: tuple[int, int], tol: float = 1e-9) 
     if len(p) > 1 and np.allclose(p[0], p[-1]):
         p = p[:-1]
     n = len(p)
-    out = np.zeros((h, w), dtype=bool)
-    cy = (np.arange(h) + 0.5)[:, None]
-    cx = (np.arange(w) + 0.5)[None, :]
-    for k in range(n):  # centres inside, even-odd crossings of a ray toward -u
-        (x0, y0), (x1, y1) = p[k], p[(k + 1) % n]
-        if y0 == y1:
-            continue
-        x_at = x0 + (cy - y0) * (x1 - x0) / (y1 - y0)
-        out ^= ((y0 > cy) != (y1 > cy)) & (cx < x_at)
+    out = centres_inside(p, shape)
     for k in range(n):  # cells an edge passes through
         (x0, y0), (x1, y1) = p[k], p[(k + 1) % n]
         c0, c1 = max(0, math.floor(min(x0, x1)) - 1), min(w, math.floor(max(x0, x1)) + 2)
@@ -128,16 +136,8 @@ def placed_overlap(plan: Plan, fps: Sequence[Footprint], polys: Sequence[np.ndar
         xy = np.stack([pl.x_mm + c * lx - si * ly, pl.y_mm + si * lx + c * ly], 1) / step - shift
         c0, r0 = int(math.floor(xy[:, 0].min())), int(math.floor(xy[:, 1].min()))
         c1, r1 = int(math.ceil(xy[:, 0].max())) + 1, int(math.ceil(xy[:, 1].max())) + 1
-        # sample (r, c) has centre (c + 0.5, r + 0.5) in these units: cover_cells' centre test without its edges
-        q = xy - np.array([c0, r0])
-        inside = np.zeros((r1 - r0, c1 - c0), dtype=bool)
-        cy = (np.arange(r1 - r0) + 0.5)[:, None]
-        cx = (np.arange(c1 - c0) + 0.5)[None, :]
-        for k in range(len(q)):
-            (x0, y0), (x1, y1) = q[k], q[(k + 1) % len(q)]
-            if y0 != y1:
-                inside ^= ((y0 > cy) != (y1 > cy)) & (cx < x0 + (cy - y0) * (x1 - x0) / (y1 - y0))
-        drawn.append((r0, c0, inside))
+        # sample (r, c) has centre (c + 0.5, r + 0.5) in these units
+        drawn.append((r0, c0, centres_inside(xy - np.array([c0, r0]), (r1 - r0, c1 - c0))))
     rmin = min(r for r, _, _ in drawn)
     cmin = min(c for _, c, _ in drawn)
     rmax = max(r + m.shape[0] for r, _, m in drawn)
