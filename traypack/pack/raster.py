@@ -14,7 +14,7 @@ rotated mask's pixel corners, so rotation never clips the shape.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -49,10 +49,11 @@ class Kernel:
     cy: float
     bbox: tuple[int, int, int, int]
     fingers: np.ndarray | None
+    #: (kh, kw) of the kernel's arrays (set from ``core``; a field, not a property: the separator reads it often)
+    shape: tuple[int, int] = field(init=False, compare=False)
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        return int(self.core.shape[0]), int(self.core.shape[1])
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "shape", (int(self.core.shape[0]), int(self.core.shape[1])))
 
 
 def subsamples(fp: Footprint, res: float) -> int:

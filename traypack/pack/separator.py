@@ -102,6 +102,7 @@ class Separator:
         self._depth_specs: dict[int, np.ndarray] = {}  # by kernel identity; the kernels are kept in _keep
         self._depth: dict[int, np.ndarray] = {}
         self._keep: list[Kernel] = []
+        self._f32s: dict[tuple[int, str], np.ndarray] = {}
         self.walls_spec = None if engine.tray.walls_are_box else real_spectrum(engine.walls, engine.dft_shape)
         self.base_f = base.astype(np.float32) * np.float32(BIG)
         # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
@@ -123,6 +124,15 @@ class Separator:
             d = self._depth[id(k)] = depth_weights(k.core)
             self._keep.append(k)
         return d
+
+    def _f32(self, k: Kernel, part: str) -> np.ndarray:
+        """Kernel ``k``'s ``part`` ("hit" or "core") as float32 (kh, kw) 0/1, computed once."""
+        key = (id(k), part)
+        v = self._f32s.get(key)
+        if v is None:
+            v = self._f32s[key] = getattr(k, part).astype(np.float32)
+            self._keep.append(k)
+        return v
 
     def pair(self, lay: Layout, i: int, j: int) -> float:
         """Depth-weighted overlap of objects i and j (0 when they are apart): the later one's hit on the earlier
@@ -155,12 +165,16 @@ class Separator:
         per = {i: 0.0 for i in self.placeable}
         pairs: dict[tuple[int, int], float] = {}
         total = 0.0
+        r0, r1, c0, c1 = self._boxes(lay, self.placeable)
+        meet = ((r0[:, None] < r1[None, :]) & (r0[None, :] < r1[:, None])
+                & (c0[:, None] < c1[None, :]) & (c0[None, :] < c1[:, None]))
         for a, i in enumerate(self.placeable):
             b = self.base_overlap(lay[i])  # type: ignore[arg-type]
             if b:
                 per[i] += BIG * b
                 total += BIG * b
-            for j in self.placeable[a + 1 :]:
+            for jj in np.flatnonzero(meet[a, a + 1 :]):  # only the pairs whose kernel boxes meet can overlap
+                j = self.placeable[a + 1 + int(jj)]
                 o = self.pair(lay, i, j)
                 if o:
                     pairs[(i, j)] = o
@@ -169,6 +183,15 @@ class Separator:
                     per[j] += w * o
                     total += o
         return per, pairs, total
+
+    @staticmethod
+    def _boxes(lay: Layout, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Grid boxes of the kernels of objects ``idx`` in ``lay``: int64 arrays (len(idx),) of their first row,
+        end row, first column and end column (half-open)."""
+        vs = [lay[i] for i in idx]
+        b = np.array([(v[1], v[2], v[0].shape[0], v[0].shape[1]) for v in vs], dtype=np.int64)  # type: ignore[index]
+        b = b.reshape(-1, 4)
+        return b[:, 0], b[:, 0] + b[:, 2], b[:, 1], b[:, 1] + b[:, 3]
 
     def _candidates(self, cur: tuple[Kernel, int, int], i: int, rng: np.random.Generator) -> list[Kernel]:
         """Kernels a move of object ``i`` tries: its current one and ``yaw_samples`` random others."""
@@ -198,7 +221,10 @@ class Separator:
         ge = self.base_f[R0:R1, C0:C1].copy()
         gl = np.zeros_like(ge)
         any_l = False
-        for j in self.placeable:
+        r0, r1, c0, c1 = self._boxes(lay, self.placeable)
+        near = np.flatnonzero((r0 < R1) & (r1 > R0) & (c0 < C1) & (c1 > C0))  # the objects the window meets
+        for jj in near:
+            j = self.placeable[int(jj)]
             if j == i:
                 continue
             kj, rj, cj = lay[j]  # type: ignore[misc]
@@ -286,13 +312,13 @@ class Separator:
         for k, r_lo, r_hi, c_lo, c_hi in spans:
             kh, kw = k.shape
             win = (slice(r_lo - R0, r_hi - 1 + kh - R0), slice(c_lo - C0, c_hi - 1 + kw - C0))
-            cost = cv2.matchTemplate(ge[win], k.hit.astype(np.float32), cv2.TM_CCORR)
+            cost = cv2.matchTemplate(ge[win], self._f32(k, "hit"), cv2.TM_CCORR)
             cells = float((r_hi - r_lo + kh - 1) * (c_hi - c_lo + kw - 1))
             if any_l:
                 cost += cv2.matchTemplate(gl[win], self.depth(k), cv2.TM_CCORR)
                 cells *= 2
             if walls is not None:
-                cost += np.float32(BIG) * cv2.matchTemplate(walls[win], k.core.astype(np.float32), cv2.TM_CCORR)
+                cost += np.float32(BIG) * cv2.matchTemplate(walls[win], self._f32(k, "core"), cv2.TM_CCORR)
             self.charge(LOCAL_WORK * cells)
             v, r, c = self._least(cost, k, r_lo, c_lo)
             if best is None or v < best[0]:
