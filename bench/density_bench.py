@@ -20,7 +20,9 @@
    (ROWS = 400 by default, `--rows`), each polygon's mask its tightest cover over 8 x 8 sub-cell positions (every
    cell whose interior the polygon's interior meets: conservative; `traypack.pack.polygon_mask`), and every plan's
    placed polygons checked for overlaps independently of the masks (`placed_overlap`, printed);
-   density = polygon area / (used length x strip height), next to sparrow run here (same seconds, 1 thread) and
+   density = polygon area / (strip length x strip height), the strip length the placed polygons need (x_max -
+   x_min of the placed polygons, the layout moved to the strip's start; "masks %": the masks' used length, at most a
+   cell more at either end), next to sparrow run here (same seconds, 1 thread) and
    sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
 5. Seed spread (`--only spread --seeds N`): the default engine at 1 s on the seven objects, gap 0 and 2, without
@@ -51,7 +53,7 @@ from ycb_data import SHARED, load_ycb  # noqa: E402
 from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray, plan_objects
 from traypack.pack.optimise import optimise
-from traypack.pack.polygon_mask import placed_overlap, polygon_area, polygon_cover
+from traypack.pack.polygon_mask import placed_extent, placed_overlap, polygon_area, polygon_cover
 from traypack.pack.validate import check_plan
 
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",
@@ -241,7 +243,7 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
     print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, one thread")
-    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'sparrow here %':>15s} {'published median':>17s}"
+    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
           f" {'raster ceiling':>15s}")
     diffs, losses = [], []
     for name in names:
@@ -256,7 +258,12 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         tn = time.perf_counter() - t
         ok = check_plan(p, fps, tray).ok
         overlap = placed_overlap(p, fps, polys)
-        dens = 100 * total / (p.metrics["used_length_mm"] * h) if p.metrics["placed"] == len(fps) else float("nan")
+        full = p.metrics["placed"] == len(fps)
+        # the strip length the placed polygons need (x_max - x_min: at most the masks' used length)
+        x0, x1, y0, y1 = placed_extent(p, fps, polys) if full else (0.0, math.nan, 0.0, 0.0)
+        inside = full and y0 >= -1e-4 and y1 <= h + 1e-4  # the plan rounds positions to 1e-4 units
+        dens = 100 * total / ((x1 - x0) * h) if full else float("nan")
+        dens_mask = 100 * total / (p.metrics["used_length_mm"] * h) if full else float("nan")
         sp = float("nan")
         if sparrow:
             import spyrrow
@@ -276,8 +283,9 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         inflation = sum(float(f.mask.sum()) for f in fps) * res * res / total
         ceiling = pub / inflation
         losses.append(pub - ceiling)
-        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
-              f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, polygon overlap {overlap:.3g}, {tn:.0f} s, "
+        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {dens_mask:8.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
+              f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, polygon overlap {overlap:.3g}, "
+              f"{'inside the strip' if inside else 'OUTSIDE THE STRIP'}, {tn:.0f} s, "
               f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
     good = [x for x in diffs if not math.isnan(x)]
     if good:

@@ -13,7 +13,8 @@ import pytest
 
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.pack.angles import cos_sin
-from traypack.pack.polygon_mask import cover_cells, placed_overlap, polygon_area, polygon_cover, polygon_footprint
+from traypack.pack.polygon_mask import (cover_cells, placed_extent, placed_overlap, placed_polygons, polygon_area,
+                                        polygon_cover, polygon_footprint)
 from traypack.pack.raster import rasterise
 from traypack.pack.validate import check_plan
 
@@ -152,3 +153,21 @@ def test_esicup_polygons_fit_their_covers(shared_dir: Path) -> None:
         pts = pts[_inside(uv, pts)]
         assert mask[np.floor(pts[:, 1]).astype(int), np.floor(pts[:, 0]).astype(int)].all()
         assert mask.sum() * cell**2 >= polygon_area(poly)
+
+
+def test_placed_polygons_are_rigid_copies_inside_the_used_length() -> None:
+    fps, polys = _fps_and_polys()
+    tray = Tray(12.0, 4.0, CELL)
+    plan = plan_objects(fps, tray, PackSettings(hand=None, gap_mm=0.0, rotations=4))
+    placed = placed_polygons(plan, fps, polys)
+    for fp, q in zip(fps, placed):
+        assert q is not None
+        assert polygon_area(q) == pytest.approx(polygon_area(POLYS[fp.name]), rel=1e-9)
+    x0, x1, y0, y1 = placed_extent(plan, fps, polys)
+    used = plan.metrics["used_length_mm"]
+    # each mask contains its polygon and the cover is tight: the polygons end inside the last used column
+    # (the plan rounds positions to 1e-4 units)
+    tol = 1e-4
+    assert -tol <= x0 < CELL
+    assert used - CELL < x1 <= used + tol
+    assert -tol <= y0 and y1 <= tray.width_mm + tol

@@ -115,25 +115,46 @@ def polygon_footprint(name: str, poly_xy: np.ndarray, cell: float, height: float
     return Footprint(name, mask, cell, height)
 
 
+def placed_polygons(plan: Plan, fps: Sequence[Footprint], polys: Sequence[np.ndarray]) -> list[np.ndarray | None]:
+    """Each placement's polygon in the tray frame (the footprints' units, e.g. mm), (n, 2) float64 x, y; ``None``
+    for an unplaced object. ``polys[i]``: footprint ``i``'s polygon in its mask's cell coordinates (n, 2), as
+    :func:`polygon_cover` reports them; ``plan.placements`` in the order of ``fps``. The footprint convention:
+    mask point (u, v) goes to (x, y) + R(yaw) ((u - cu) s, -(v - cv) s), s the cell size."""
+    assert len(plan.placements) == len(fps)
+    out: list[np.ndarray | None] = []
+    for pl, fp, uv in zip(plan.placements, fps, polys):
+        if not pl.placed:
+            out.append(None)
+            continue
+        s = fp.mm_per_px
+        cu, cv = fp.centroid_px
+        c, si = cos_sin(pl.yaw_deg)
+        lx, ly = (uv[:, 0] - cu) * s, -(uv[:, 1] - cv) * s
+        out.append(np.stack([pl.x_mm + c * lx - si * ly, pl.y_mm + si * lx + c * ly], 1))
+    return out
+
+
+def placed_extent(plan: Plan, fps: Sequence[Footprint], polys: Sequence[np.ndarray]) -> tuple[float, float, float, float]:
+    """Bounding box (x_min, x_max, y_min, y_max) of the plan's placed polygons in the tray frame (the footprints'
+    units): the strip length the layout itself needs is x_max - x_min (a translation along x keeps it valid),
+    which is at most the masks' used length (each mask contains its polygon)."""
+    xy = np.concatenate([q for q in placed_polygons(plan, fps, polys) if q is not None])
+    return float(xy[:, 0].min()), float(xy[:, 0].max()), float(xy[:, 1].min()), float(xy[:, 1].max())
+
+
 def placed_overlap(plan: Plan, fps: Sequence[Footprint], polys: Sequence[np.ndarray], sub: int = 8) -> float:
     """Area (the footprints' units², e.g. mm²) where two of the plan's placed polygons overlap, sampled
-    independently of the masks. ``polys[i]``: footprint ``i``'s polygon in its mask's cell coordinates (n, 2),
-    as :func:`polygon_cover` reports them; ``plan.placements`` in the order of ``fps``. Each polygon is moved by its
-    placement (the footprint convention: mask point (u, v) goes to
-    (x, y) + R(yaw) ((u - cu) s, -(v - cv) s)), then drawn by centre sampling (even-odd) at ``s / sub`` on a grid
-    shifted by an irrational fraction of a sample, so polygons that only share an edge do not count."""
-    assert len(plan.placements) == len(fps)
+    independently of the masks. Arguments as :func:`placed_polygons`; each placed polygon is drawn by centre
+    sampling (even-odd) at ``s / sub`` on a grid shifted by an irrational fraction of a sample, so polygons that
+    only share an edge do not count."""
     s = fps[0].mm_per_px
     step = s / sub
     shift = 1.0 / (1000.0 * math.pi)
     drawn: list[tuple[int, int, np.ndarray]] = []
-    for pl, fp, uv in zip(plan.placements, fps, polys):
-        if not pl.placed:
+    for q in placed_polygons(plan, fps, polys):
+        if q is None:
             continue
-        cu, cv = fp.centroid_px
-        c, si = cos_sin(pl.yaw_deg)
-        lx, ly = (uv[:, 0] - cu) * s, -(uv[:, 1] - cv) * s
-        xy = np.stack([pl.x_mm + c * lx - si * ly, pl.y_mm + si * lx + c * ly], 1) / step - shift
+        xy = q / step - shift
         c0, r0 = int(math.floor(xy[:, 0].min())), int(math.floor(xy[:, 1].min()))
         c1, r1 = int(math.ceil(xy[:, 0].max())) + 1, int(math.ceil(xy[:, 1].max())) + 1
         # sample (r, c) has centre (c + 0.5, r + 0.5) in these units
