@@ -22,12 +22,14 @@
    placed polygons checked for overlaps independently of the masks (`placed_overlap`, printed);
    density = polygon area / (strip length x strip height), the strip length the placed polygons need (x_max -
    x_min of the placed polygons, the layout moved to the strip's start; "masks %": the masks' used length, at most a
-   cell more at either end), next to sparrow run here (same seconds, 1 thread) and
+   cell more at either end), next to sparrow run here (same seconds, 1 thread; `--workers N`: the native engine runs
+   seeds 0..N-1 in N processes and keeps the best plan, `traypack.pack.portfolio`, and sparrow gets N threads) and
    sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
 5. Seed spread (`--only spread --seeds N`): the default engine at 1 s on the seven objects, gap 0 and 2, without
    and with the HSR hand, over seeds 0..N-1 (N = 16 by default): mean, min, max.
-Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread. The native
+Every plan is checked with traypack.pack.validate.check_plan. sparrow and native both use one thread (but for
+ESICUP's `--workers`). The native
 engine's search stops on its work budget alone (``--wall-cap`` sets a wall-clock cap): its figures are the same on
 any machine; the wall times printed are this machine's.
 """
@@ -53,6 +55,7 @@ from ycb_data import SHARED, load_ycb  # noqa: E402
 from traypack.footprint import Footprint
 from traypack.pack import HSR, PackSettings, Tray, plan_objects
 from traypack.pack.optimise import optimise
+from traypack.pack.portfolio import optimise_portfolio
 from traypack.pack.polygon_mask import placed_extent, placed_overlap, polygon_area, polygon_cover
 from traypack.pack.validate import check_plan
 
@@ -241,8 +244,9 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     return fps, h, res, rots, total, polys
 
 
-def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
-    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, one thread")
+def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1) -> None:
+    how = "one thread" if workers == 1 else f"{workers} workers (seeds 0-{workers - 1}, the best kept; sparrow {workers} threads)"
+    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, {how}")
     print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
           f" {'raster ceiling':>15s}")
     diffs, losses = [], []
@@ -254,7 +258,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
         tray = Tray(length, h, res)
         s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area")
         t = time.perf_counter()
-        p = optimise(fps, tray, s, time_budget_s=seconds, seed=0, wall_cap_s=WALL_CAP)
+        p = optimise_portfolio(fps, tray, s, time_budget_s=seconds, seed=0, workers=workers, wall_cap_s=WALL_CAP)
         tn = time.perf_counter() - t
         ok = check_plan(p, fps, tray).ok
         overlap = placed_overlap(p, fps, polys)
@@ -274,7 +278,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str]) -> None:
                      for it in d["items"]]
             inst = spyrrow.StripPackingInstance(name, h, items)
             sol = inst.solve(spyrrow.StripPackingConfig(early_termination=False, total_computation_time=int(seconds),
-                                                        num_workers=1, seed=0))
+                                                        num_workers=workers, seed=0))
             sp = 100 * sol.density
         pub = PUBLISHED[name]
         diffs.append(pub - dens)
@@ -301,6 +305,8 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=50, help="capacity draws (seeds 1000..1000+draws-1)")
     ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
     ap.add_argument("--rows", type=int, default=400, help="ESICUP raster cells across the strip")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="ESICUP: seeds 0..workers-1 in parallel processes, the best kept (sparrow as many threads)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     ap.add_argument("--seeds", type=int, default=16, help="seed spread: seeds 0..seeds-1")
@@ -322,7 +328,7 @@ def main() -> None:
     if "capacity" in parts:
         capacity(all_fps, args.draws, sparrow)
     if "esicup" in parts:
-        esicup(args.seconds, args.rows, sparrow, args.instances.split(","))
+        esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers)
     if "spread" in parts:
         spread(all_fps, args.seeds)
 

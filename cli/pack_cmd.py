@@ -12,7 +12,8 @@ from traypack.db import MaskDB
 from traypack.errors import BadInput
 from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size
-from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S, optimise
+from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
+from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
 from traypack.pack.planner import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
@@ -58,6 +59,7 @@ def pack(
     time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
     wall_cap: Annotated[float | None, typer.Option("--wall-cap", help="Wall-clock safety cap of the search, s (default 3 x budget + 2). The search stops on its work budget, so the plan depends only on the inputs and --seed unless this cap stops it first (recorded as stopped_by: clock); inf = no cap.", show_default=False)] = None,
+    workers: Annotated[int, typer.Option("--workers", help="Search processes, one seed each (--seed, --seed + 1, ...), each with the whole --time-budget; the best plan wins (most placed, shortest, largest free rectangle, lowest seed). Use the idle cores: the wall time stays that of one search.")] = 1,
     engine: Annotated[str, typer.Option("--engine", help="native (ours: raster masks, execution order, finger clearance) or sparrow (needs traypack[sparrow]).")] = "native",
     observed: Annotated[Path | None, typer.Option("--observed", help="Feedback: photo of the tray as it is now (marker visible); with --plan, --camera and --tray TRAY.yml.", show_default=False)] = None,
     observed_mask: Annotated[Path | None, typer.Option("--observed-mask", help="Feedback: top-view mask of the tray floor (white = occupied), with --plan.", show_default=False)] = None,
@@ -86,6 +88,8 @@ def pack(
         raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
     if not (time_budget >= 0 and time_budget < 1e6):
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise BadInput(f"--workers must be 1..{MAX_WORKERS}, got {workers}", "pass e.g. --workers 2 (one per idle core)")
     if engine == "sparrow":
         from traypack.pack.sparrow import _spyrrow
 
@@ -114,7 +118,8 @@ def pack(
 
         plan = plan_sparrow(fps, t, settings, time_budget_s=time_budget if time_budget > 0 else 5.0, seed=seed)
     else:
-        plan = optimise(fps, t, settings, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap)
+        plan = optimise_portfolio(fps, t, settings, time_budget_s=time_budget, seed=seed, workers=workers,
+                                  wall_cap_s=wall_cap)
     text = dumps_plan(plan)
     image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
     write_atomic(out, text)
