@@ -12,6 +12,7 @@ import pytest
 
 from tests.conftest import disc_mask, rect_mask
 from traypack.db import MaskDB
+from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack import PackSettings, Tray
 from traypack.pack.optimise import optimise
@@ -56,6 +57,9 @@ def test_one_worker_and_no_search_run_in_process() -> None:
     assert "optimiser" not in zero.settings
     with pytest.raises(ValueError, match="workers"):
         optimise_portfolio(fps, tray, s, workers=0)
+    for bad in ({"time_budget_s": -1.0}, {"time_budget_s": math.nan}, {"wall_cap_s": 0.0}):
+        with pytest.raises(BadInput):
+            optimise_portfolio(fps, tray, s, workers=3, **bad)
 
 
 def test_cli_workers(tmp_path) -> None:

@@ -47,10 +47,13 @@ def optimise_portfolio(footprints: Sequence[Footprint], tray: Tray, settings: Pa
     """:func:`~traypack.pack.optimise.optimise` with seeds ``seed .. seed + workers - 1``, one process each
     (spawned: nothing but the arguments is shared), each with the whole ``time_budget_s``; returns the best plan
     (:func:`plan_key`). ``workers == 1`` is exactly ``optimise(..., seed=seed)`` in this process, and so is any
-    call without a search (budget 0, a strategy other than compact: the constructive plan alone)."""
+    call without a search (budget 0, a strategy other than compact: the constructive plan alone) and a bad budget
+    or cap (:class:`~traypack.errors.BadInput` from this process)."""
     if not 1 <= workers <= MAX_WORKERS:
         raise ValueError(f"workers must be 1..{MAX_WORKERS}, got {workers}")
-    if workers == 1 or time_budget_s == 0 or settings.strategy != "compact":  # no search: one constructive plan
+    bad_cap = wall_cap_s is not None and not wall_cap_s > 0
+    if workers == 1 or not time_budget_s > 0 or bad_cap or settings.strategy != "compact":
+        # one process: no search (the constructive plan alone), or bad input optimise reports here as BadInput
         return optimise(footprints, tray, settings, time_budget_s=time_budget_s, seed=seed, wall_cap_s=wall_cap_s)
     seeds = [seed + w for w in range(workers)]
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
