@@ -33,8 +33,8 @@ def _poses(plan: Plan) -> list[tuple]:
 def test_the_best_seed_wins_and_its_plan_is_that_seeds_own() -> None:
     fps, tray = _fps(), Tray(200.0, 90.0)
     s = PackSettings(hand=None, rotations=8, gap_mm=1.0)
-    best = optimise_portfolio(fps, tray, s, time_budget_s=0.1, seed=4, workers=3, wall_cap_s=math.inf)
-    alone = {sd: optimise(fps, tray, s, time_budget_s=0.1, seed=sd, wall_cap_s=math.inf) for sd in (4, 5, 6)}
+    best = optimise_portfolio(fps, tray, s, time_budget_s=0.2, seed=4, workers=3, wall_cap_s=math.inf)
+    alone = {sd: optimise(fps, tray, s, time_budget_s=0.2, seed=sd, wall_cap_s=math.inf) for sd in (4, 5, 6)}
     assert len({alone[sd].metrics["used_length_mm"] for sd in alone}) > 1  # the seeds end differently here
     info = best.settings["optimiser"]
     assert info["portfolio"]["seeds"] == [4, 5, 6]

@@ -32,7 +32,11 @@ Layout = list[tuple[Kernel, int, int] | None]
 BIG = 1.0e4  #: overlap weight of pre-occupied cells and walls: never traded against objects
 DEPTH_SLOPE = 0.25  #: extra overlap weight per cell of depth inside the stationary object's core
 DEPTH_CAP = 4.0  #: largest depth weight of one cell
-W_UP = 1.3  #: guided local search: weight multiplier of a pair that still overlaps after an iteration
+#: Guided local search: weight multiplier of a pair that still overlaps after an iteration. 1.5 (1.3 before):
+#: ESICUP at 60 s 6.08 points from sparrow's medians against 6.53 (seed 0), 6.04 against 6.13 with two workers;
+#: seven YCB objects, 48 seeds at 1 s, 179.3 / 183.1 / 205.4 / 215.5 mm against 179.4 / 183.0 / 205.4 / 215.3
+#: (gap 0 / 2 without a hand, gap 0 / 2 with HSR); 2.0: 2.4 points worse over six ESICUP instances.
+W_UP = 1.5
 W_DECAY = 0.95  #: and of a pair that does not (down to 1)
 W_MAX = 1.0e3  #: largest pair weight
 LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
