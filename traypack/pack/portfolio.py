@@ -29,7 +29,7 @@ def plan_key(plan: Plan, seed: int) -> tuple[float, ...]:
     """Ranking of a portfolio's plans (smaller is better): objects left out, used length (mm), minus the largest
     free rectangle's area (mm²), seed."""
     m = plan.metrics
-    w, h = m.get("largest_free_rect_mm", [0.0, 0.0])
+    w, h = m["largest_free_rect_mm"]
     return (float(m["requested"] - m["placed"]), float(m["used_length_mm"]), -float(w) * float(h), float(seed))
 
 
@@ -59,8 +59,7 @@ def optimise_portfolio(footprints: Sequence[Footprint], tray: Tray, settings: Pa
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
         futures = [ex.submit(_one, list(footprints), tray, settings, time_budget_s, s, wall_cap_s) for s in seeds]
         plans = [f.result() for f in futures]
-    ranked = sorted(zip(plans, seeds), key=lambda ps: plan_key(*ps))
-    best, _ = ranked[0]
+    best, _ = min(zip(plans, seeds), key=lambda ps: plan_key(*ps))
     opt = best.settings.setdefault("optimiser", {})
     opt["portfolio"] = {"workers": workers, "seeds": seeds,
                         "used_length_mm": [p.metrics["used_length_mm"] for p in plans],
