@@ -102,6 +102,10 @@ class Separator:
         self.yaw_samples = yaw_samples
         self.cell_cost = float(engine.dft_shape[0] * engine.dft_shape[1])
         self.w: dict[tuple[int, int], float] = {}
+        # the last overlap computed per pair and per object's pre-occupied cells, with the placements it is for
+        # (kernels held by reference, so an entry never matches a different kernel)
+        self._pair_cache: dict[tuple[int, int], tuple[Kernel, int, int, Kernel, int, int, float]] = {}
+        self._base_cache: dict[int, tuple[Kernel, int, int, int]] = {}
         self._specs = KernelSpectra(engine.dft_shape)
         self._depth_specs: dict[int, np.ndarray] = {}  # by kernel identity; the kernels are kept in _keep
         self._depth: dict[int, np.ndarray] = {}
@@ -172,14 +176,31 @@ class Separator:
         r0, r1, c0, c1 = self._boxes(lay, self.placeable)
         meet = ((r0[:, None] < r1[None, :]) & (r0[None, :] < r1[:, None])
                 & (c0[:, None] < c1[None, :]) & (c0[None, :] < c1[:, None]))
+        pc, bc = self._pair_cache, self._base_cache
         for a, i in enumerate(self.placeable):
-            b = self.base_overlap(lay[i])  # type: ignore[arg-type]
+            vi = lay[i]
+            assert vi is not None
+            e = bc.get(i)
+            if e is not None and e[0] is vi[0] and e[1] == vi[1] and e[2] == vi[2]:
+                b = e[3]
+            else:
+                b = self.base_overlap(vi)
+                bc[i] = (vi[0], vi[1], vi[2], b)
             if b:
                 per[i] += BIG * b
                 total += BIG * b
             for jj in np.flatnonzero(meet[a, a + 1 :]):  # only the pairs whose kernel boxes meet can overlap
                 j = self.placeable[a + 1 + int(jj)]
-                o = self.pair(lay, i, j)
+                vj = lay[j]
+                assert vj is not None
+                # a pair's overlap is recomputed only when one of the two moved (most stay put in a round)
+                f = pc.get((i, j))
+                if (f is not None and f[0] is vi[0] and f[1] == vi[1] and f[2] == vi[2]
+                        and f[3] is vj[0] and f[4] == vj[1] and f[5] == vj[2]):
+                    o = f[6]
+                else:
+                    o = self.pair(lay, i, j)
+                    pc[(i, j)] = (vi[0], vi[1], vi[2], vj[0], vj[1], vj[2], o)
                 if o:
                     pairs[(i, j)] = o
                     w = self.w.get((i, j), 1.0)
