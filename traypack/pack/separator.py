@@ -65,6 +65,12 @@ LOCAL_FIXED = 3.3e4
 LOCAL_PER_OBJECT = 670.0
 
 
+def _same_place(a: tuple[Kernel, int, int], b: tuple[Kernel, int, int]) -> bool:
+    """Whether two placements are the same kernel object at the same cell (kernels compared by identity: their
+    dataclass equality would compare arrays)."""
+    return a[0] is b[0] and a[1] == b[1] and a[2] == b[2]
+
+
 def depth_weights(core: np.ndarray) -> np.ndarray:
     """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped.
 
@@ -104,8 +110,8 @@ class Separator:
         self.w: dict[tuple[int, int], float] = {}
         # the last overlap computed per pair and per object's pre-occupied cells, with the placements it is for
         # (kernels held by reference, so an entry never matches a different kernel)
-        self._pair_cache: dict[tuple[int, int], tuple[Kernel, int, int, Kernel, int, int, float]] = {}
-        self._base_cache: dict[int, tuple[Kernel, int, int, int]] = {}
+        self._pair_cache: dict[tuple[int, int], tuple[tuple[Kernel, int, int], tuple[Kernel, int, int], float]] = {}
+        self._base_cache: dict[int, tuple[tuple[Kernel, int, int], int]] = {}
         self._specs = KernelSpectra(engine.dft_shape)
         self._depth_specs: dict[int, np.ndarray] = {}  # by kernel identity; the kernels are kept in _keep
         self._depth: dict[int, np.ndarray] = {}
@@ -181,11 +187,11 @@ class Separator:
             vi = lay[i]
             assert vi is not None
             e = bc.get(i)
-            if e is not None and e[0] is vi[0] and e[1] == vi[1] and e[2] == vi[2]:
-                b = e[3]
+            if e is not None and _same_place(e[0], vi):
+                b = e[1]
             else:
                 b = self.base_overlap(vi)
-                bc[i] = (vi[0], vi[1], vi[2], b)
+                bc[i] = (vi, b)
             if b:
                 per[i] += BIG * b
                 total += BIG * b
@@ -195,12 +201,11 @@ class Separator:
                 assert vj is not None
                 # a pair's overlap is recomputed only when one of the two moved (most stay put in a round)
                 f = pc.get((i, j))
-                if (f is not None and f[0] is vi[0] and f[1] == vi[1] and f[2] == vi[2]
-                        and f[3] is vj[0] and f[4] == vj[1] and f[5] == vj[2]):
-                    o = f[6]
+                if f is not None and _same_place(f[0], vi) and _same_place(f[1], vj):
+                    o = f[2]
                 else:
                     o = self.pair(lay, i, j)
-                    pc[(i, j)] = (vi[0], vi[1], vi[2], vj[0], vj[1], vj[2], o)
+                    pc[(i, j)] = (vi, vj, o)
                 if o:
                     pairs[(i, j)] = o
                     w = self.w.get((i, j), 1.0)
