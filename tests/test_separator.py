@@ -189,3 +189,22 @@ def test_local_move_is_the_best_position_in_its_window(hand, gap, notched) -> No
         kl, rl, cl = sep.move_local(lay, i, limit, rng, 10**6)
         assert _brute_score(sep, lay, i, kl, rl, cl) == pytest.approx(_brute_score(sep, lay, i, kg, rg, cg), abs=1e-3)
     assert overlapping >= 3  # windows where no position is free were part of it
+
+
+@pytest.mark.parametrize("hand", [None, HAND])
+def test_losses_after_moves_equal_a_fresh_separators(hand) -> None:
+    """The losses reuse each pair's last overlap while neither object moved: after every move (some objects
+    staying put, one changing kernel or cell) they must equal those of a separator that computes all afresh."""
+    tray = Tray(160.0, 120.0)
+    sep, eng, objs, _ = _separator(hand, 2.0, tray)
+    p = eng.pad
+    rng = np.random.default_rng(5)
+    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    for step in range(40):
+        i = int(rng.integers(len(objs)))
+        k = objs[i].kernels[int(rng.integers(len(objs[i].kernels)))]
+        lay[i] = sep.clamp((k, lay[i][1] + int(rng.integers(-6, 7)), lay[i][2] + int(rng.integers(-6, 7))))
+        sep.w = {key: 1.0 + 0.5 * (step % 3) for key in sep.losses(lay)[1]}  # weights as a separation grows them
+        fresh, _, _, _ = _separator(hand, 2.0, tray)
+        fresh.w = dict(sep.w)
+        assert sep.losses(lay) == fresh.losses(lay)
