@@ -12,7 +12,7 @@ from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
 from traypack.pack.planner import PackSettings, build_kernels, pad_for
 from traypack.pack.raster import yaws
-from traypack.pack.separator import DEPTH_CAP, Separator, depth_weights
+from traypack.pack.separator import DEPTH_CAP, KEEP_W, Separator, depth_weights
 from traypack.pack.tray import Tray
 
 HAND = Hand("t", 20.0, 8.0, 80.0)
@@ -208,3 +208,23 @@ def test_losses_after_moves_equal_a_fresh_separators(hand) -> None:
         fresh, _, _, _ = _separator(hand, 2.0, tray)
         fresh.w = dict(sep.w)
         assert sep.losses(lay) == fresh.losses(lay)
+
+
+def test_a_separation_starts_from_the_last_ones_weights_times_keep_w() -> None:
+    """A failed separation leaves grown pair weights; the next separation of the same separator starts from them
+    times KEEP_W (those falling to 1 dropped), and a feasible layout leaves them as they start."""
+    sep, eng, objs, _ = _separator(None, 0.0)
+    p = eng.pad
+    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    rounds = iter(range(60))
+    # a limit too short for the objects' area: the separation cannot succeed; stopped after 60 checks
+    _, ok = sep.separate(lay, p + 40, np.random.default_rng(1), lambda: next(rounds, None) is None)
+    assert not ok
+    grown = dict(sep.w)
+    assert grown and max(grown.values()) > 1.0 / KEEP_W
+    other, _, _, _ = _separator(None, 0.0)
+    apart, ok = other.separate(lay, p + 150, np.random.default_rng(0), lambda: False)
+    assert ok and sep.losses(apart)[2] == 0
+    res, ok = sep.separate(apart, p + 400, np.random.default_rng(2), lambda: False)
+    assert ok and res == apart
+    assert sep.w == {key: w * KEEP_W for key, w in grown.items() if w * KEEP_W > 1.0}

@@ -39,6 +39,14 @@ DEPTH_CAP = 4.0  #: largest depth weight of one cell
 W_UP = 1.5
 W_DECAY = 0.95  #: and of a pair that does not (down to 1)
 W_MAX = 1.0e3  #: largest pair weight
+#: The pair weights carry over from one separation to the next (the next attempt of the strip-length reduction),
+#: multiplied by KEEP_W (those that fall to 1 dropped); 0 starts every separation afresh. The pairs that kept a
+#: failed attempt a cell short of overlap-free start the next one apart. ESICUP at 60 s, two workers: 5.63 points
+#: from sparrow's published medians at 0.5 against 6.04 afresh and 5.88 at 0.7 (jakobs1 85.95 against 82.34, where
+#: every fresh seed and restart ended); 1.0 was 0.4 points worse than afresh over four instances at 20 s. Seven
+#: YCB objects, 48 seeds at 1 s: 179.3 / 183.1 / 205.3 / 214.6 mm against 179.3 / 183.1 / 205.4 / 215.5 (gap 0 /
+#: 2 without a hand, gap 0 / 2 with HSR); capacity 10.40 both.
+KEEP_W = 0.5
 LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
 #: A separation restarts STRIKES times from its least-overlap layout, each after NO_IMPROVE rounds without a new
 #: least overlap. 4 and 30 (2 and 10 before): seven YCB objects, 48 seeds at 1 s, 179.3 / 183.0 / 205.5 / 217.3
@@ -367,10 +375,11 @@ class Separator:
     # -- separation --------------------------------------------------------------------------------------------
     def separate(self, lay: Layout, limit: int, rng: np.random.Generator, out_of_work: Callable[[], bool],
                  strikes: int | None = None, no_improve: int | None = None) -> tuple[Layout, bool]:
-        """Remove the overlaps of ``lay`` under ``limit``. Returns (least-overlap layout found, feasible)."""
+        """Remove the overlaps of ``lay`` under ``limit``. Returns (least-overlap layout found, feasible). The
+        guided search starts from the last separation's pair weights times ``KEEP_W``."""
         strikes = STRIKES if strikes is None else strikes
         no_improve = NO_IMPROVE if no_improve is None else no_improve
-        self.w = {}
+        self.w = {key: w * KEEP_W for key, w in self.w.items() if w * KEEP_W > 1.0}
         _, _, total = self.losses(lay)
         best, best_total = list(lay), total
         for _ in range(strikes):
