@@ -243,23 +243,24 @@ class Separator:
         """(score, r0, c0) of the best top-left position in ``cost`` (float (nr, nc), weighted overlaps of the
         positions from (r_lo, c_lo)): overlaps under 0.5 count as none (DFT noise), then the left bias and, among
         equals, the lower row."""
-        cost = np.where(cost < 0.5, 0.0, cost)
+        score = cost.astype(np.float64)  # in place from here: the same float64 sums in a third of the time
+        score[cost < 0.5] = 0.0
         cols = np.arange(c_lo, c_lo + cost.shape[1]) + k.bbox[1]
         rows = np.arange(r_lo, r_lo + cost.shape[0]) + k.bbox[3]
-        score = cost + LEFT_BIAS * cols[None, :] - 1e-6 * rows[:, None]
+        score += LEFT_BIAS * cols[None, :]
+        score -= 1e-6 * rows[:, None]
         j = int(np.argmin(score))
         rr, cc = divmod(j, score.shape[1])
         return float(score[rr, cc]), r_lo + rr, c_lo + cc
 
-    def _others(self, lay: Layout, i: int, R0: int, R1: int, C0: int, C1: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    def _others(self, lay: Layout, i: int, R0: int, R1: int, C0: int, C1: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The other objects drawn into the grid window rows [R0, R1) x columns [C0, C1), as a move of object ``i``
         weighs them: (earlier objects' depth weights, and pre-occupied cells at BIG, against i's hit; later
-        objects' hits against i's depth weights, float32 (R1 - R0, C1 - C0) each; whether any later object is
-        drawn). Without finger zones every other object counts as earlier (one channel). Each object carries its
-        pair's guided-search weight."""
+        objects' hits against i's depth weights, float32 (R1 - R0, C1 - C0) each, the second None when no later
+        object is drawn). Without finger zones every other object counts as earlier (one channel). Each object
+        carries its pair's guided-search weight."""
         ge = self.base_f[R0:R1, C0:C1].copy()
-        gl = np.zeros_like(ge)
-        any_l = False
+        gl: np.ndarray | None = None  # allocated at the first later object (never without finger zones)
         r0, r1, c0, c1 = self._boxes(lay, self.placeable)
         near = np.flatnonzero((r0 < R1) & (r1 > R0) & (c0 < C1) & (c1 > C0))  # the objects the window meets
         for jj in near:
@@ -277,9 +278,10 @@ class Separator:
             if self.symmetric or self.rank[j] < self.rank[i]:
                 ge[dst] += w * self.depth(kj)[src]
             else:
+                if gl is None:
+                    gl = np.zeros_like(ge)
                 gl[dst] += w * kj.hit[src]
-                any_l = True
-        return ge, gl, any_l
+        return ge, gl
 
     # -- one move ----------------------------------------------------------------------------------------------
     def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
@@ -287,10 +289,10 @@ class Separator:
         exclusive): every position, at its current yaw and ``yaw_samples`` random others."""
         eng = self.eng
         gh, gw = eng.grid_shape
-        ge, gl, any_l = self._others(lay, i, 0, gh, 0, gw)
+        ge, gl = self._others(lay, i, 0, gh, 0, gw)
         se = real_spectrum(ge, eng.dft_shape)
-        sl = real_spectrum(gl, eng.dft_shape) if any_l else None
-        self.charge((2 if any_l else 1) * self.cell_cost)
+        sl = None if gl is None else real_spectrum(gl, eng.dft_shape)
+        self.charge((1 if gl is None else 2) * self.cell_cost)
         cur = lay[i]
         assert cur is not None
         best: tuple[float, Kernel, int, int] | None = None
@@ -344,7 +346,7 @@ class Separator:
         R1 = max(sp[2] - 1 + sp[0].shape[0] for sp in spans)
         C0 = min(sp[3] for sp in spans)
         C1 = max(sp[4] - 1 + sp[0].shape[1] for sp in spans)
-        ge, gl, any_l = self._others(lay, i, R0, R1, C0, C1)
+        ge, gl = self._others(lay, i, R0, R1, C0, C1)
         walls = None if eng.tray.walls_are_box else eng.walls[R0:R1, C0:C1].astype(np.float32)
         self.charge(LOCAL_FIXED + LOCAL_PER_OBJECT * len(self.placeable))
         best: tuple[float, Kernel, int, int] | None = None
@@ -353,7 +355,7 @@ class Separator:
             win = (slice(r_lo - R0, r_hi - 1 + kh - R0), slice(c_lo - C0, c_hi - 1 + kw - C0))
             cost = cv2.matchTemplate(ge[win], self._f32(k, "hit"), cv2.TM_CCORR)
             cells = float((r_hi - r_lo + kh - 1) * (c_hi - c_lo + kw - 1))
-            if any_l:
+            if gl is not None:
                 cost += cv2.matchTemplate(gl[win], self.depth(k), cv2.TM_CCORR)
                 cells *= 2
             if walls is not None:
