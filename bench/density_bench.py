@@ -16,10 +16,13 @@
    on 370x290, gap 2 mm, ``--hand none`` for every engine (sparrow cannot model the hand). Engines: default
    (constructive, then the 1 s optimiser whenever the constructive plan leaves one out: the optimiser never
    places fewer), first-fit, fixed-slots, sparrow (1 s, searched around the default's capacity).
-4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / ROWS`` units per cell
-   (ROWS = 400 by default, `--rows`), each polygon's mask its tightest cover over 8 x 8 sub-cell positions (every
-   cell whose interior the polygon's interior meets: conservative; `traypack.pack.polygon_mask`), and every plan's
-   placed polygons checked for overlaps independently of the masks (`placed_overlap`, printed);
+4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / rows`` units per cell,
+   rows = min(ROWS, floor(sqrt(MAX_GRID x strip_height / L))) (ROWS = 400 by default, `--rows`; MAX_GRID = 260,000
+   cells, `--max-grid`; L the strip length at 85% density): 400 cells across, fewer on long strips, whose grids
+   would make every DFT move slow (albano 352, trousers 283 rows; the others 400); each polygon's mask its
+   tightest cover over 8 x 8 sub-cell positions (every cell whose interior the polygon's interior meets:
+   conservative; `traypack.pack.polygon_mask`), and every plan's placed polygons checked for overlaps
+   independently of the masks (`placed_overlap`, printed);
    density = polygon area / (strip length x strip height), the strip length the placed polygons need (x_max -
    x_min of the placed polygons, the layout moved to the strip's start; "masks %": the masks' used length, at most a
    cell more at either end), next to sparrow run here (same seconds, 1 thread; `--workers N`: the native engine runs
@@ -244,15 +247,34 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     return fps, h, res, rots, total, polys
 
 
-def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1) -> None:
+#: ESICUP grids: at most this many cells (rows x the strip length at 85% density), see the module docstring
+MAX_GRID = 260_000
+
+
+def esicup_rows(path: Path, rows: int, max_grid: float = MAX_GRID) -> int:
+    """Cells across the strip for ESICUP instance ``path``: ``rows``, fewer where the grid of the strip at 85%
+    density would hold more than ``max_grid`` cells (a DFT move's cost grows with the grid, the covers' excess
+    area only slowly as the cells grow on large pieces)."""
+    d = json.loads(path.read_text())
+    h = float(d["strip_height"])
+    total = sum(polygon_area(np.asarray(it["shape"]["data"], dtype=np.float64)) * int(it["demand"])
+                for it in d["items"])
+    length = total / h / 0.85
+    return rows if math.isinf(max_grid) else min(rows, int(math.sqrt(max_grid * h / length)))
+
+
+def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1,
+           max_grid: float = MAX_GRID) -> None:
     how = "one thread" if workers == 1 else f"{workers} workers (seeds 0-{workers - 1}, the best kept; sparrow {workers} threads)"
-    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip, gap 0, {how}")
-    print(f"   {'instance':9s} {'items':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
+    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip (fewer where the grid "
+          f"would exceed {max_grid:,.0f} cells), gap 0, {how}")
+    print(f"   {'instance':9s} {'items':>5s} {'rows':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
           f" {'raster ceiling':>15s}")
     diffs, losses = [], []
     for name in names:
         path = SHARED / "esicup" / f"{name}.json"
-        fps, h, res, rots, total, polys = esicup_footprints(path, rows)
+        n_rows = esicup_rows(path, rows, max_grid)
+        fps, h, res, rots, total, polys = esicup_footprints(path, n_rows)
         est = total / h
         length = max(est / 0.45, max(max(f.shape_px) * res for f in fps) * 1.2)
         tray = Tray(length, h, res)
@@ -287,7 +309,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
         inflation = sum(float(f.mask.sum()) for f in fps) * res * res / total
         ceiling = pub / inflation
         losses.append(pub - ceiling)
-        print(f"   {name:9s} {len(fps):5d} {res:7.3f} {dens:9.2f} {dens_mask:8.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
+        print(f"   {name:9s} {len(fps):5d} {n_rows:5d} {res:7.3f} {dens:9.2f} {dens_mask:8.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
               f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, polygon overlap {overlap:.3g}, "
               f"{'inside the strip' if inside else 'OUTSIDE THE STRIP'}, {tn:.0f} s, "
               f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
@@ -304,7 +326,9 @@ def main() -> None:
                     help="run only these parts (repeatable); default: seven, curve, capacity")
     ap.add_argument("--draws", type=int, default=50, help="capacity draws (seeds 1000..1000+draws-1)")
     ap.add_argument("--seconds", type=float, default=60.0, help="ESICUP seconds per instance and engine")
-    ap.add_argument("--rows", type=int, default=400, help="ESICUP raster cells across the strip")
+    ap.add_argument("--rows", type=int, default=400, help="ESICUP raster cells across the strip (at most)")
+    ap.add_argument("--max-grid", type=float, default=MAX_GRID,
+                    help="ESICUP: fewer rows where the strip's grid would exceed this many cells (inf: always --rows)")
     ap.add_argument("--workers", type=int, default=1,
                     help="ESICUP: seeds 0..workers-1 in parallel processes, the best kept (sparrow as many threads)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
@@ -328,7 +352,7 @@ def main() -> None:
     if "capacity" in parts:
         capacity(all_fps, args.draws, sparrow)
     if "esicup" in parts:
-        esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers)
+        esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers, args.max_grid)
     if "spread" in parts:
         spread(all_fps, args.seeds)
 
