@@ -251,16 +251,14 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
 MAX_GRID = 260_000
 
 
-def esicup_rows(path: Path, rows: int, max_grid: float = MAX_GRID) -> int:
-    """Cells across the strip for ESICUP instance ``path``: ``rows``, fewer where the grid of the strip at 85%
-    density would hold more than ``max_grid`` cells (a DFT move's cost grows with the grid, the covers' excess
+def esicup_rows(d: dict, rows: int, max_grid: float = MAX_GRID) -> int:
+    """Cells across the strip for the parsed ESICUP instance ``d``: ``rows``, fewer where the grid of the strip at
+    85% density would hold more than ``max_grid`` cells (a DFT move's cost grows with the grid, the covers' excess
     area only slowly as the cells grow on large pieces)."""
-    d = json.loads(path.read_text())
     h = float(d["strip_height"])
     total = sum(polygon_area(np.asarray(it["shape"]["data"], dtype=np.float64)) * int(it["demand"])
                 for it in d["items"])
-    length = total / h / 0.85
-    return rows if math.isinf(max_grid) else min(rows, int(math.sqrt(max_grid * h / length)))
+    return int(min(rows, math.sqrt(max_grid * h / (total / h / 0.85))))
 
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1,
@@ -273,7 +271,8 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
     diffs, losses = [], []
     for name in names:
         path = SHARED / "esicup" / f"{name}.json"
-        n_rows = esicup_rows(path, rows, max_grid)
+        d = json.loads(path.read_text())
+        n_rows = esicup_rows(d, rows, max_grid)
         fps, h, res, rots, total, polys = esicup_footprints(path, n_rows)
         est = total / h
         length = max(est / 0.45, max(max(f.shape_px) * res for f in fps) * 1.2)
@@ -294,7 +293,6 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
         if sparrow:
             import spyrrow
 
-            d = json.loads(path.read_text())
             items = [spyrrow.Item(str(it["id"]), [tuple(map(float, xy)) for xy in it["shape"]["data"][:-1]],
                                   demand=int(it["demand"]), allowed_orientations=it.get("allowed_orientations"))
                      for it in d["items"]]
