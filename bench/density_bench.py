@@ -26,7 +26,8 @@
    density = polygon area / (strip length x strip height), the strip length the placed polygons need (x_max -
    x_min of the placed polygons, the layout moved to the strip's start; "masks %": the masks' used length, at most a
    cell more at either end), next to sparrow run here (same seconds, 1 thread; `--workers N`: the native engine runs
-   seeds 0..N-1 in N processes and keeps the best plan, `traypack.pack.portfolio`, and sparrow gets N threads) and
+   seeds S..S+N-1 in N processes and keeps the best plan, `traypack.pack.portfolio`, and sparrow gets N threads;
+   S = `--first-seed`, 0 by default: the seeds the constants were chosen on, which flatter them) and
    sparrow's published median (README there) and the *raster ceiling*: the published median divided by how much
    the masks' area exceeds the polygons' (what sparrow's median layout would score with these footprints).
 5. Seed spread (`--only spread --seeds N`): the default engine at 1 s on the seven objects, gap 0 and 2, without
@@ -262,8 +263,9 @@ def esicup_rows(d: dict, rows: int, max_grid: float = MAX_GRID) -> int:
 
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1,
-           max_grid: float = MAX_GRID) -> None:
-    how = "one thread" if workers == 1 else f"{workers} workers (seeds 0-{workers - 1}, the best kept; sparrow {workers} threads)"
+           max_grid: float = MAX_GRID, first_seed: int = 0) -> None:
+    how = (f"one thread, seed {first_seed}" if workers == 1 else
+           f"{workers} workers (seeds {first_seed}-{first_seed + workers - 1}, the best kept; sparrow {workers} threads)")
     print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip (fewer where the grid "
           f"would exceed {max_grid:,.0f} cells), gap 0, {how}")
     print(f"   {'instance':9s} {'items':>5s} {'rows':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
@@ -279,7 +281,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
         tray = Tray(length, h, res)
         s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area")
         t = time.perf_counter()
-        p = optimise_portfolio(fps, tray, s, time_budget_s=seconds, seed=0, workers=workers, wall_cap_s=WALL_CAP)
+        p = optimise_portfolio(fps, tray, s, time_budget_s=seconds, seed=first_seed, workers=workers, wall_cap_s=WALL_CAP)
         tn = time.perf_counter() - t
         ok = check_plan(p, fps, tray).ok
         overlap = placed_overlap(p, fps, polys)
@@ -298,7 +300,7 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
                      for it in d["items"]]
             inst = spyrrow.StripPackingInstance(name, h, items)
             sol = inst.solve(spyrrow.StripPackingConfig(early_termination=False, total_computation_time=int(seconds),
-                                                        num_workers=workers, seed=0))
+                                                        num_workers=workers, seed=first_seed))
             sp = 100 * sol.density
         pub = PUBLISHED[name]
         diffs.append(pub - dens)
@@ -329,6 +331,8 @@ def main() -> None:
                     help="ESICUP: fewer rows where the strip's grid would exceed this many cells (inf: always --rows)")
     ap.add_argument("--workers", type=int, default=1,
                     help="ESICUP: seeds 0..workers-1 in parallel processes, the best kept (sparrow as many threads)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="ESICUP: the first seed (seeds S..S+workers-1; docs/density.md's tables use 0)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     ap.add_argument("--seeds", type=int, default=16, help="seed spread: seeds 0..seeds-1")
@@ -350,7 +354,8 @@ def main() -> None:
     if "capacity" in parts:
         capacity(all_fps, args.draws, sparrow)
     if "esicup" in parts:
-        esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers, args.max_grid)
+        esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers, args.max_grid,
+               args.first_seed)
     if "spread" in parts:
         spread(all_fps, args.seeds)
 
