@@ -330,7 +330,8 @@ def main() -> None:
     ap.add_argument("--max-grid", type=float, default=MAX_GRID,
                     help="ESICUP: fewer rows where the strip's grid would exceed this many cells (inf: always --rows)")
     ap.add_argument("--workers", type=int, default=1,
-                    help="ESICUP: seeds S..S+workers-1 (S: --first-seed) in parallel processes, the best kept (sparrow as many threads)")
+                    help="ESICUP: seeds S..S+workers-1 (S: --first-seed) in parallel processes, the best kept "
+                         "(sparrow as many threads)")
     ap.add_argument("--first-seed", type=int, default=0,
                     help="ESICUP: the first seed (seeds S..S+workers-1; docs/density.md's tables use 0)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")

@@ -44,6 +44,7 @@ W_MAX = 1.0e3  #: largest pair weight
 #: failed attempt a cell short of overlap-free start the next one apart. ESICUP at 60 s, two workers: 5.63 points
 #: from sparrow's published medians at 0.5 against 6.04 afresh, 5.42 at 0.3 and 5.88 at 0.7 (jakobs1 85.95 against
 #: 82.34, where every fresh seed and restart ended); one worker (seed 0): 5.96 at 0.5, 6.07 at 0.3, 6.08 afresh;
+#: on the fresh seeds 2 / 3 (one worker) 6.62 / 6.16 at 0.5 against 7.08 / 6.37 at 0.3;
 #: 1.0 was 0.4 points worse than afresh over four instances at 20 s. Seven YCB objects, 48 seeds at 1 s: 179.3 /
 #: 183.1 / 205.3 / 214.6 mm against 179.3 / 183.1 / 205.4 / 215.5 (gap 0 / 2 without a hand, gap 0 / 2 with HSR);
 #: capacity 10.40 both.
