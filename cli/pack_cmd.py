@@ -13,6 +13,7 @@ from traypack.errors import BadInput
 from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
+from traypack.pack.fine import search_factor
 from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
 from traypack.pack.planner import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
@@ -48,6 +49,7 @@ def pack(
     png: Annotated[Path | None, typer.Option("--png", help="Also draw the plan as a PNG.")] = None,
     tray: Annotated[str, typer.Option("--tray", help="Inner tray size LENGTHxWIDTH in mm.")] = "370x290",
     resolution: Annotated[float, typer.Option("--resolution", help="Planning grid, mm per cell.")] = 1.0,
+    search_resolution: Annotated[float | None, typer.Option("--search-resolution", help="The optimiser's search grid, mm per cell: a whole multiple of --resolution (default: --resolution itself). The search runs on the coarser grid, the plan is then compacted and checked on the --resolution grid: fine plans at the coarse grid's search speed.", show_default=False)] = None,
     margin_mm: Annotated[float, typer.Option("--margin-mm", help="Keep-out band along the walls, mm.")] = 0.0,
     tray_mask: Annotated[Path | None, typer.Option("--tray-mask", help="PNG of the tray floor: white = usable (dividers black), far edge at the top.")] = None,
     occupied: Annotated[Path | None, typer.Option("--occupied", help="PNG of what already stands on the tray: white = occupied.")] = None,
@@ -102,8 +104,13 @@ def pack(
     if not requested:
         raise BadInput("no objects to plan", "name objects as arguments or pass --objects-file")
     length, width = parse_tray_size(tray)
-    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=parse_hand(hand))
+    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=parse_hand(hand),
+                            search_res_mm=search_resolution)
     t = Tray(length, width, resolution, margin_mm)
+    if search_resolution is not None:
+        if engine == "sparrow":
+            raise BadInput("--search-resolution is the native engine's search grid", "drop it, or use --engine native")
+        search_factor(search_resolution, t.mm_per_px)
     if tray_mask is not None or occupied is not None:
         t = Tray(length, width, resolution, margin_mm,
                  floor=load_grid_image(tray_mask, t.shape, "tray mask") if tray_mask else None,

@@ -34,6 +34,12 @@ Search, in three phases (shares of the budget: :func:`order_share`, then the res
   the exact feasibility test and with the independent raster check :func:`traypack.pack.validate.check_plan`;
 - *strip-length reduction* (:func:`_reduce_length` with :class:`traypack.pack.separator.Separator`, the rest of the budget).
 
+Two grids (``PackSettings.search_res_mm``, ``--search-resolution``; :mod:`traypack.pack.fine`): the search above
+runs on a grid K times coarser than the tray's, with each footprint rasterised on the tray's grid and pooled
+(``rasterise(..., pool=K)``); its best layout is mapped onto the tray's grid at the same poses and slid toward
+x = 0 there (deterministic, no random draws). The plan is valid on the tray's grid and never longer than the
+search grid's layout, which is never worse than the search grid's constructive plan.
+
 Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
 (``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
 spectrum costs the number of cells of its DFT grid times the phase's factor, ``QUERY_WORK`` in the order search,
@@ -50,7 +56,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -59,6 +65,7 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.fine import FINE_SHARE, coarse_tray, direct_ok, search_factor, slide, to_fine
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.planner import (
     BuildState,
@@ -154,14 +161,14 @@ class SearchStats:
 
 
 def rasterise_offset(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm: np.ndarray | None,
-                     dx: float, dy: float) -> Kernel:
+                     dx: float, dy: float, pool: int = 1) -> Kernel:
     """Like :func:`traypack.pack.raster.rasterise`, with the centroid shifted by (dx, dy) cells (0 <= d < 1).
 
     A kernel at top-left (r0, c0) then puts the centroid at grid point (c0 + cx, r0 + cy) with fractional
     parts that the integer grid of the plain kernels cannot reach: sub-pixel positions. Same conservative
     sampling (a cell belongs to the footprint when its centre or a point within 0.01 cell maps into the mask).
     """
-    return rasterise(fp, yaw_deg, res, gap_mm, fingers_mm=fingers_mm, offset=(dx, dy))
+    return rasterise(fp, yaw_deg, res, gap_mm, fingers_mm=fingers_mm, offset=(dx, dy), pool=pool)
 
 
 class _Search:
@@ -183,7 +190,8 @@ class _Search:
         if crop_cols < cols:
             ctray = Tray(crop_cols * tray.mm_per_px, tray.width_mm, tray.mm_per_px, tray.margin_mm,
                          floor=None if tray.floor is None else tray.floor[:, :crop_cols],
-                         occupied=None if tray.occupied is None else tray.occupied[:, :crop_cols])
+                         occupied=None if tray.occupied is None else tray.occupied[:, :crop_cols],
+                         fine_factor=tray.fine_factor)
         else:
             ctray = tray
         self.engine = FeasibilityEngine(ctray, p)
@@ -214,7 +222,8 @@ class _Search:
         k = self.extra.get(key)
         if k is None:
             fp = self.objs[i].footprint
-            k = rasterise_offset(fp, yaw % 360.0, self.tray.mm_per_px, self.settings.gap_mm, self.fingers_mm[i], dx, dy)
+            k = rasterise_offset(fp, yaw % 360.0, self.tray.mm_per_px, self.settings.gap_mm, self.fingers_mm[i], dx, dy,
+                                 self.tray.fine_factor)
             self.extra[key] = k
         return k
 
@@ -518,7 +527,8 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
              time_budget_s: float = 1.0, seed: int = 0, wall_cap_s: float | None = None) -> Plan:
     """Plan ``footprints`` with the constructive planner, then search for ``time_budget_s`` seconds' worth of
     work (see the module docstring) with random seed ``seed``; return the best valid plan (never worse than
-    the constructive one by the objective). ``time_budget_s <= 0`` returns the constructive plan itself.
+    the constructive one by the objective; with ``settings.search_res_mm``, the constructive plan on the search
+    grid). ``time_budget_s <= 0`` returns the constructive plan itself.
 
     ``wall_cap_s``: wall-clock safety cap of the search in seconds (default ``3 * budget + 2``); pass
     ``math.inf`` for a run that is deterministic whatever the machine's load.
@@ -533,6 +543,45 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
         return plan_objects(footprints, tray, settings)
     if not footprints:
         raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
+    k = search_factor(settings.search_res_mm, tray.mm_per_px)
+    if k > 1:
+        return _two_level(footprints, tray, settings, k, time_budget_s, seed, wall_cap_s)
+    r = _search(footprints, tray, settings, time_budget_s, seed, wall_cap_s)
+    plan = layout_to_plan(footprints, tray, settings, r.objs, r.order, r.full, r.best, r.timing,
+                          _info(r.stats, time_budget_s, seed))
+    if r.best is not r.start:
+        validity = check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm)
+        if not validity.ok:  # never expected: the exact test passed; fall back to the constructive start
+            r.stats.rejected_by_check += 1
+            r.stats.improvements = 0
+            plan = layout_to_plan(footprints, tray, settings, r.objs, r.order, r.full, r.start, r.timing,
+                                  _info(r.stats, time_budget_s, seed))
+    return plan
+
+
+@dataclass
+class _Result:
+    """One search's outcome: the kernels, execution order and full-tray engine it used, its best and start
+    layouts (padded cells of ``full``), what it did, and its timing (ms)."""
+
+    objs: list[ObjectKernels]
+    order: list[int]
+    full: FeasibilityEngine
+    best: Layout
+    start: Layout
+    stats: SearchStats
+    timing: dict[str, float]
+
+
+def _info(st: SearchStats, time_budget_s: float, seed: int) -> dict[str, Any]:
+    return {"optimiser": {"time_budget_s": time_budget_s, "seed": seed, "moves": st.moves,
+                          "improvements": st.improvements, "stopped_by": st.stopped_by,
+                          "start_used_length_mm": st.start_used_length_mm}}
+
+
+def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, time_budget_s: float, seed: int,
+            wall_cap_s: float | None) -> _Result:
+    """The three phases on ``tray``'s grid (see the module docstring)."""
     t0 = time.perf_counter()
     order = execution_order(footprints, settings.order)
     yaw_list = yaws(settings.rotations)
@@ -667,19 +716,51 @@ def optimise(footprints: Sequence[Footprint], tray: Tray | None = None, settings
     t_end = time.perf_counter()
     timing = {"construct": round((t_start - t0) * 1e3, 2), "search": round((t_end - t_start) * 1e3, 2),
               "total": round((t_end - t0) * 1e3, 2)}
+    return _Result(objs, order, full, best, start, stats, timing)
 
-    def info(st: SearchStats) -> dict[str, Any]:
-        return {"optimiser": {"time_budget_s": time_budget_s, "seed": seed, "moves": st.moves,
-                              "improvements": st.improvements, "stopped_by": st.stopped_by,
-                              "start_used_length_mm": st.start_used_length_mm}}
 
-    plan = layout_to_plan(footprints, tray, settings, objs, order, full, best, timing, info(stats))
-    if best is not start:
-        validity = check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm)
-        if not validity.ok:  # never expected: the exact test passed; fall back to the constructive start
-            stats.rejected_by_check += 1
-            stats.improvements = 0
-            plan = layout_to_plan(footprints, tray, settings, objs, order, full, start, timing, info(stats))
+def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, k: int, time_budget_s: float,
+               seed: int, wall_cap_s: float | None) -> Plan:
+    """The search on the grid ``k`` times coarser (:func:`traypack.pack.fine.coarse_tray`, ``1 - FINE_SHARE``
+    of the budget and of the cap), its best layout mapped onto ``tray``'s grid at the same poses and slid toward
+    x = 0 there (:mod:`traypack.pack.fine`). The plan is valid on ``tray``'s grid; should the mapped layout not
+    be (never seen: each search-grid kernel covers its tray-grid kernel), the constructive plan on ``tray``'s
+    grid is returned instead."""
+    t0 = time.perf_counter()
+    cap = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
+    r = _search(footprints, coarse_tray(tray, k), replace(settings, search_res_mm=None),
+                (1.0 - FINE_SHARE) * time_budget_s, seed, (1.0 - FINE_SHARE) * cap)
+    t1 = time.perf_counter()
+    res = tray.mm_per_px
+    pad = pad_for([v[0].fine for v in r.best if v is not None and v[0].fine is not None])
+    start = to_fine(r.best, r.full.pad, k, pad)
+    full = FeasibilityEngine(tray, pad)
+    info = _info(r.stats, time_budget_s, seed)
+    opt = info["optimiser"]
+    opt["search_res_mm"] = k * res
+    opt["search_used_length_mm"] = float(max(_right(r.best, r.full.pad) - r.full.pad, 0)) * k * res
+    if not direct_ok(full, start, r.order):
+        plan = plan_objects(footprints, tray, settings)
+        opt["fallback"] = "the search's layout is not feasible on the tray's grid: the constructive plan"
+        plan.settings.update(info)
+        return plan
+    opt["mapped_used_length_mm"] = float(max(_right(start, pad) - pad, 0)) * res  # before the slide
+    rank = {i: n for n, i in enumerate(r.order)}
+    best, moves = slide(full, start, rank, k)
+    if not direct_ok(full, best, r.order):  # never expected: the slide keeps feasibility
+        best, moves = start, 0
+    opt["slide_moves"] = moves
+    t2 = time.perf_counter()
+    timing = {"construct": r.timing["construct"], "search": r.timing["search"],
+              "fine": round((t2 - t1) * 1e3, 2), "total": round((t2 - t0) * 1e3, 2)}
+    for lay in (best, start):
+        plan = layout_to_plan(footprints, tray, settings, r.objs, r.order, full, lay, timing, info)
+        if check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm).ok:
+            return plan
+        r.stats.rejected_by_check += 1
+    plan = plan_objects(footprints, tray, settings)  # never expected: both passed the direct test
+    opt["fallback"] = "the independent check refused the search's layout: the constructive plan"
+    plan.settings.update(info)
     return plan
 
 

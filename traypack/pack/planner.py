@@ -43,6 +43,9 @@ class PackSettings:
     gap_mm: float = DEFAULT_GAP_MM
     rotations: int = 24
     hand: Hand | None = HSR
+    #: the optimiser's search grid (mm per cell), a whole multiple of the tray's resolution; None: the tray's own
+    #: (see :mod:`traypack.pack.fine`). The constructive strategies ignore it.
+    search_res_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -53,10 +56,16 @@ class PackSettings:
             raise BadInput(f"--gap-mm must be >= 0, got {self.gap_mm}", "pass a clearance like --gap-mm 2")
         if self.rotations < 1 or self.rotations > 3600:
             raise BadInput(f"--rotations must be 1..3600, got {self.rotations}", "pass e.g. --rotations 24")
+        if self.search_res_mm is not None and not (np.isfinite(self.search_res_mm) and self.search_res_mm > 0):
+            raise BadInput(f"--search-resolution must be > 0 mm, got {self.search_res_mm}",
+                           "pass a whole multiple of --resolution, e.g. --search-resolution 2")
 
     def to_json(self) -> dict[str, Any]:
-        return {"gap_mm": self.gap_mm, "rotations": self.rotations,
-                "hand": self.hand.to_json() if self.hand else None}
+        out: dict[str, Any] = {"gap_mm": self.gap_mm, "rotations": self.rotations,
+                               "hand": self.hand.to_json() if self.hand else None}
+        if self.search_res_mm is not None:
+            out["search_res_mm"] = self.search_res_mm
+        return out
 
 
 def execution_order(fps: Sequence[Footprint], order: str) -> list[int]:
@@ -97,7 +106,7 @@ def build_kernels(fp: Footprint, tray: Tray, settings: PackSettings, yaw_list: S
 
     def kern(y: float) -> Kernel:
         if y not in made:
-            made[y] = rasterise(fp, y, res, gap, fingers_mm=fingers)
+            made[y] = rasterise(fp, y, res, gap, fingers_mm=fingers, pool=tray.fine_factor)
         return made[y]
 
     todo = list(yaw_list)

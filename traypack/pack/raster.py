@@ -51,6 +51,10 @@ class Kernel:
     fingers: np.ndarray | None
     #: (kh, kw) of the kernel's arrays (set from ``core``; a field, not a property: the separator reads it often)
     shape: tuple[int, int] = field(init=False, compare=False)
+    #: for a kernel pooled from a finer grid (``rasterise(..., pool=K)``): that grid's kernel, padded so that its
+    #: top-left cell is this kernel's top-left cell's first (cell (r, c) here covers its cells K r .. K r + K - 1,
+    #: K c .. K c + K - 1); None otherwise
+    fine: Kernel | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "shape", (int(self.core.shape[0]), int(self.core.shape[1])))
@@ -145,13 +149,19 @@ def _extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
 
 
 def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, hand: Hand | None = None,
-              fingers_mm: np.ndarray | None = None, offset: tuple[float, float] | None = None) -> Kernel:
+              fingers_mm: np.ndarray | None = None, offset: tuple[float, float] | None = None,
+              pool: int = 1) -> Kernel:
     """Rasterise ``fp`` at ``yaw_deg`` on a grid of ``res`` mm per cell, with clearance ``gap_mm``.
 
     ``fingers_mm``: finger polygons in the footprint frame (2, 4, 2) from :meth:`Hand.grasp`, or None.
     ``offset``: (dx, dy) in cells, 0 <= d < 1: shift the centroid within its cell, so that kernel positions
     reach sub-cell centroid positions the plain kernel cannot (the canvas grows by one cell to hold it).
+    ``pool``: K > 1 rasterises on the grid K times finer (``res / K``) and marks a cell where any of its K x K
+    fine cells is marked (every part: core, body, hit, fingers), so that the kernel, placed anywhere, covers
+    the finer grid's kernel at the same pose (kept in ``Kernel.fine``; see :mod:`traypack.pack.fine`).
     """
+    if pool > 1:
+        return _pooled(fp, yaw_deg, res, gap_mm, fingers_mm, offset, pool)
     pts = _extent_mm(fp, yaw_deg)
     fingers_t = None
     if fingers_mm is not None:
@@ -191,6 +201,42 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     ys = np.flatnonzero(core.any(axis=1))
     bbox = (int(xs[0]), int(xs[-1]) + 1, int(ys[0]), int(ys[-1]) + 1)
     return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox, fingers=fingers)
+
+
+def _pooled(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm: np.ndarray | None,
+            offset: tuple[float, float] | None, k: int) -> Kernel:
+    """:func:`rasterise` with ``pool=k``: the kernel on the grid ``k`` times finer (with the sub-cell part of
+    ``offset`` times ``k``, if any), shifted by the whole fine cells (0 .. k - 1 along each axis) whose pooled
+    core has the fewest cells (ties: the smallest shifts), padded to whole cells and pooled with any."""
+    fine_off = None
+    if offset is not None:
+        ox, oy = offset[0] * k, offset[1] * k
+        fine_off = (ox - math.floor(ox), oy - math.floor(oy))
+    kf = rasterise(fp, yaw_deg, res / k, gap_mm, fingers_mm=fingers_mm, offset=fine_off)
+    kh, kw = kf.shape
+
+    def grow(a: np.ndarray, sx: int, sy: int) -> np.ndarray:
+        out = np.zeros((-(-(kh + sy) // k) * k, -(-(kw + sx) // k) * k), dtype=bool)
+        out[sy : sy + kh, sx : sx + kw] = a
+        return out
+
+    def pool_any(a: np.ndarray) -> np.ndarray:
+        return a.reshape(a.shape[0] // k, k, a.shape[1] // k, k).any(axis=(1, 3))
+
+    best = min(((int(np.count_nonzero(pool_any(grow(kf.core, sx, sy)))), sy, sx)
+                for sy in range(k) for sx in range(k)))
+    _, sy, sx = best
+    parts = {n: grow(getattr(kf, n), sx, sy) for n in ("core", "body", "hit")}
+    fingers = None if kf.fingers is None else grow(kf.fingers, sx, sy)
+    c0, c1, r0, r1 = kf.bbox
+    fine = Kernel(yaw_deg=kf.yaw_deg, cx=kf.cx + sx, cy=kf.cy + sy, bbox=(c0 + sx, c1 + sx, r0 + sy, r1 + sy),
+                  fingers=fingers, **parts)
+    core = pool_any(parts["core"])
+    xs = np.flatnonzero(core.any(axis=0))
+    ys = np.flatnonzero(core.any(axis=1))
+    return Kernel(yaw_deg=kf.yaw_deg, core=core, body=pool_any(parts["body"]), hit=pool_any(parts["hit"]),
+                  cx=fine.cx / k, cy=fine.cy / k, bbox=(int(xs[0]), int(xs[-1]) + 1, int(ys[0]), int(ys[-1]) + 1),
+                  fingers=None if fingers is None else pool_any(fingers), fine=fine)
 
 
 def finger_cells(polys_mm: np.ndarray, res: float, cx: float, cy: float, shape: tuple[int, int],

@@ -57,6 +57,8 @@ class Tray:
         margin_mm: keep-out band along every wall (mm, >= 0).
         floor: optional bool grid (rows, cols), True where the floor is usable (dividers/odd shapes False).
         occupied: optional bool grid (rows, cols), True where objects already stand.
+        fine_factor: K > 1 marks a search grid over a tray grid K times finer (:func:`traypack.pack.fine.coarse_tray`):
+            the planner's kernels are rasterised on the finer grid and pooled (``rasterise(..., pool=K)``).
     """
 
     length_mm: float = 370.0
@@ -65,6 +67,7 @@ class Tray:
     margin_mm: float = 0.0
     floor: np.ndarray | None = field(default=None, compare=False)
     occupied: np.ndarray | None = field(default=None, compare=False)
+    fine_factor: int = 1
 
     def __post_init__(self) -> None:
         for name in ("length_mm", "width_mm", "mm_per_px"):
@@ -73,6 +76,8 @@ class Tray:
                 raise BadInput(f"tray {name} must be positive, got {v}", "pass positive sizes, e.g. --tray 370x290")
         if not (np.isfinite(self.margin_mm) and self.margin_mm >= 0):
             raise BadInput(f"tray margin must be >= 0 mm, got {self.margin_mm}", "pass --margin-mm 0 or more")
+        if not (isinstance(self.fine_factor, int) and self.fine_factor >= 1):
+            raise ValueError(f"fine_factor must be an int >= 1, got {self.fine_factor!r}")
         rows, cols = self.shape
         if rows < 1 or cols < 1:
             raise BadInput("the tray is smaller than one grid cell", "use a finer --resolution")
@@ -120,7 +125,7 @@ class Tray:
             "length_mm": self.length_mm, "width_mm": self.width_mm, "mm_per_px": self.mm_per_px,
             "margin_mm": self.margin_mm, "has_floor_mask": self.floor is not None,
             "has_occupied_mask": self.occupied is not None,
-        }
+        } | ({"fine_factor": self.fine_factor} if self.fine_factor > 1 else {})
 
     # -- grid <-> tray frame ---------------------------------------------------------------------------------
     def grid_to_mm(self, col: np.ndarray | float, row: np.ndarray | float) -> tuple[Any, Any]:

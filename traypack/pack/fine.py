@@ -1,0 +1,175 @@
+"""Two-level search: search on a grid K times coarser than the tray's, then compact on the tray's own grid.
+
+The tray's grid (``Tray.mm_per_px``) stays the grid a plan is valid on (:func:`traypack.pack.validate.check_plan`).
+With ``PackSettings.search_res_mm`` a whole multiple K >= 2 of it, :func:`traypack.pack.optimise.optimise` runs
+its search on :func:`coarse_tray` (K x K tray cells per search cell, so the DFTs are K² times smaller), maps the
+result onto the tray's grid (:func:`to_fine`: every object keeps its pose exactly) and slides the objects toward
+x = 0 there (:func:`slide`), where the footprints are rasterised finely: each search-grid kernel covers its
+tray-grid kernel, so the search's layouts leave up to a search cell of air around every object, which the slide
+takes back. The slide is deterministic (no random draws, no clock).
+
+Frames and grids: see :mod:`traypack.pack.tray` (columns along +x from the origin side, row 0 the far edge) and
+:mod:`traypack.pack.feasibility` (padded grids). Search cell (r, c) covers tray cells K r .. K r + K - 1 and
+K c .. K c + K - 1 (both grids start at x = 0 and at the far edge y = width).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from traypack.errors import BadInput
+from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.raster import Kernel
+from traypack.pack.tray import Tray
+
+Layout = list[tuple[Kernel, int, int] | None]
+
+#: Share of the time budget kept back from the search for the tray-grid phase (kernels, mapping, slide, checks).
+FINE_SHARE = 0.03
+#: The slide's window: up to SLIDE_COLS search cells to the left and SLIDE_ROWS up or down per move.
+SLIDE_COLS = 3
+SLIDE_ROWS = 2
+#: Passes of the slide over all objects at most (it stops earlier when a pass moves nothing).
+SLIDE_PASSES = 50
+
+
+def search_factor(search_res_mm: float | None, tray_res_mm: float) -> int:
+    """K: search cells are K x K tray cells. 1 when ``search_res_mm`` is None or the tray's own resolution.
+    BadInput when it is not a whole multiple (within 1e-6) of the tray's resolution."""
+    if search_res_mm is None:
+        return 1
+    q = search_res_mm / tray_res_mm
+    k = int(round(q))
+    if k < 1 or abs(q - k) > 1e-6 * max(1.0, q):
+        raise BadInput(f"--search-resolution {search_res_mm:g} mm is not a whole multiple of the tray's "
+                       f"--resolution {tray_res_mm:g} mm", f"pass e.g. --search-resolution {2 * tray_res_mm:g}")
+    return k
+
+
+def coarse_tray(tray: Tray, k: int) -> Tray:
+    """The tray on the search grid (``k`` x ``k`` tray cells per cell, ``k * tray.mm_per_px`` mm): a search cell
+    is usable only when all its tray cells are, and occupied when any of them is. Tray cells past the last whole
+    search cell (far from the origin side and along y = 0) are left to the tray-grid phase."""
+    if tray.fine_factor != 1:
+        raise ValueError("coarse_tray takes a tray grid, not a search grid")
+    res = tray.mm_per_px * k
+    rows = int(math.floor(tray.width_mm / res + 1e-9))
+    cols = int(math.floor(tray.length_mm / res + 1e-9))
+
+    def pool(g: np.ndarray | None, how: str) -> np.ndarray | None:
+        if g is None:
+            return None
+        sub = np.asarray(g, dtype=bool)[: rows * k, : cols * k].reshape(rows, k, cols, k)
+        return sub.all(axis=(1, 3)) if how == "all" else sub.any(axis=(1, 3))
+
+    return Tray(tray.length_mm, tray.width_mm, res, tray.margin_mm, floor=pool(tray.floor, "all"),
+                occupied=pool(tray.occupied, "any"), fine_factor=k)
+
+
+def to_fine(layout: Layout, coarse_pad: int, k: int, fine_pad: int) -> Layout:
+    """The search-grid ``layout`` (cells of a grid padded by ``coarse_pad``; kernels pooled with ``pool=k``, see
+    :func:`traypack.pack.raster.rasterise`) on the tray grid padded by ``fine_pad``: each object's tray-grid
+    kernel (``Kernel.fine``) at the same pose (centroid x, y in mm and yaw), exactly. ``fine_pad`` must hold the
+    tray-grid kernels (:func:`traypack.pack.planner.pad_for`)."""
+    out: Layout = []
+    for v in layout:
+        if v is None:
+            out.append(None)
+            continue
+        kc, r0, c0 = v
+        if kc.fine is None:
+            raise ValueError("to_fine needs kernels pooled from the tray grid (rasterise(..., pool=k))")
+        out.append((kc.fine, k * (r0 - coarse_pad) + fine_pad, k * (c0 - coarse_pad) + fine_pad))
+    return out
+
+
+def direct_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -> bool:
+    """Whether ``layout`` is feasible on ``engine``'s full padded grid in execution ``order``, by the engine's
+    own definition (:meth:`FeasibilityEngine.fits_at`: the core on the usable floor, the hit zone off the
+    pre-occupied floor and every object executed earlier), with direct AND tests only (no DFT)."""
+    objects = engine._padded(engine.tray.occupied_grid())
+    gh, gw = engine.grid_shape
+    for i in order:
+        v = layout[i]
+        if v is None:
+            continue
+        kern, r0, c0 = v
+        kh, kw = kern.shape
+        if r0 < 0 or c0 < 0 or r0 + kh > gh or c0 + kw > gw:
+            return False
+        win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+        if (engine.walls[win] & kern.core).any() or (objects[win] & kern.hit).any():
+            return False
+        objects[win] |= kern.core
+    return True
+
+
+def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: int) -> tuple[Layout, int]:
+    """Move every object, leftmost first, to the feasible position with the smallest column within
+    ``SLIDE_COLS * k`` cells to its left and ``SLIDE_ROWS * k`` rows up or down (ties: the least row change, then
+    the smaller row); repeat until a pass moves nothing (at most ``SLIDE_PASSES`` passes). Feasible is
+    :func:`direct_ok`'s definition, pair by pair: the hit zone of the later object in execution order (``rank``)
+    off the earlier one's core, every core on the usable floor, every hit zone off the pre-occupied floor.
+    Returns the new layout (padded cells of ``engine``) and the number of moves; a feasible layout stays
+    feasible."""
+    lay = list(layout)
+    idx = [i for i, v in enumerate(lay) if v is not None]
+    if not idx:
+        return lay, 0
+    gh, gw = engine.grid_shape
+    walls = engine.walls.astype(np.float32)
+    base = engine._padded(engine.tray.occupied_grid()).astype(np.float32)
+    f32: dict[tuple[int, str], np.ndarray] = {}
+
+    def part(kern: Kernel, name: str) -> np.ndarray:
+        key = (id(kern), name)
+        a = f32.get(key)
+        if a is None:
+            a = f32[key] = getattr(kern, name).astype(np.float32)
+        return a
+
+    xc, yr = SLIDE_COLS * k, SLIDE_ROWS * k
+    moves = 0
+    for _ in range(SLIDE_PASSES):
+        moved = 0
+        for i in sorted(idx, key=lambda j: (lay[j][2] + lay[j][0].bbox[0], j)):  # type: ignore[index]
+            kern, r0, c0 = lay[i]  # type: ignore[misc]
+            kh, kw = kern.shape
+            ra, rb = max(0, r0 - yr), min(gh, r0 + kh + yr)
+            ca, cb = max(0, c0 - xc), c0 + kw
+            if rb - ra < kh:
+                continue
+            earlier = base[ra:rb, ca:cb].copy()  # what i's hit zone must avoid
+            later = np.zeros_like(earlier)  # what i's core must avoid (hit zones of later objects)
+            for j in idx:
+                if j == i:
+                    continue
+                kj, rj, cj = lay[j]  # type: ignore[misc]
+                hj, wj = kj.shape
+                r_lo, r_hi, c_lo, c_hi = max(ra, rj), min(rb, rj + hj), max(ca, cj), min(cb, cj + wj)
+                if r_lo >= r_hi or c_lo >= c_hi:
+                    continue
+                src = (slice(r_lo - rj, r_hi - rj), slice(c_lo - cj, c_hi - cj))
+                dst = (slice(r_lo - ra, r_hi - ra), slice(c_lo - ca, c_hi - ca))
+                if rank[j] < rank[i]:
+                    earlier[dst] += part(kj, "core")[src]
+                else:
+                    later[dst] += part(kj, "hit")[src]
+            cost = cv2.matchTemplate(earlier, part(kern, "hit"), cv2.TM_CCORR)
+            cost += cv2.matchTemplate(later + walls[ra:rb, ca:cb], part(kern, "core"), cv2.TM_CCORR)
+            rr, cc = np.nonzero(cost < 0.5)
+            if rr.size == 0:
+                continue
+            nr, nc = rr + ra, cc + ca
+            j = int(np.lexsort((nr, np.abs(nr - r0), nc))[0])
+            if nc[j] < c0:
+                lay[i] = (kern, int(nr[j]), int(nc[j]))
+                moved += 1
+        moves += moved
+        if not moved:
+            break
+    return lay, moves
