@@ -16,13 +16,15 @@
    on 370x290, gap 2 mm, ``--hand none`` for every engine (sparrow cannot model the hand). Engines: default
    (constructive, then the 1 s optimiser whenever the constructive plan leaves one out: the optimiser never
    places fewer), first-fit, fixed-slots, sparrow (1 s, searched around the default's capacity).
-4. ESICUP strip packing (../shared/esicup): each instance rasterised with ``strip_height / rows`` units per cell,
-   rows = min(ROWS, floor(sqrt(MAX_GRID x strip_height / L))) (ROWS = 400 by default, `--rows`; MAX_GRID = 260,000
-   cells, `--max-grid`; L the strip length at 85% density): 400 cells across, fewer on long strips, whose grids
-   would make every DFT move slow (albano 352, trousers 283 rows; the others 400); each polygon's mask its
-   tightest cover over 8 x 8 sub-cell positions (every cell whose interior the polygon's interior meets:
-   conservative; `traypack.pack.polygon_mask`), and every plan's placed polygons checked for overlaps
-   independently of the masks (`placed_overlap`, printed);
+4. ESICUP strip packing (../shared/esicup): each instance searched on a grid of ``strip_height / rows`` units per
+   cell, rows = min(ROWS, floor(sqrt(MAX_GRID x strip_height / L))) (ROWS = 400 by default, `--rows`; MAX_GRID =
+   260,000 cells, `--max-grid`; L the strip length at 85% density): 400 cells across, fewer on long strips, whose
+   grids would make every DFT move slow (albano 352, trousers 283 rows; the others 400); `--fine K` (default 1:
+   one grid) puts the masks and plans on a grid K times finer than the search's (the two-level search of
+   `traypack.pack.fine`, ``PackSettings.search_res_mm``; K = 4: 1600 cells across, albano 1408, trousers 1132);
+   each polygon's mask its tightest cover over 8 x 8 sub-cell positions (every cell whose interior the
+   polygon's interior meets: conservative; `traypack.pack.polygon_mask`), and every plan's placed polygons
+   checked for overlaps independently of the masks (`placed_overlap`, printed);
    density = polygon area / (strip length x strip height), the strip length the placed polygons need (x_max -
    x_min of the placed polygons, the layout moved to the strip's start; "masks %": the masks' used length, at most a
    cell more at either end), next to sparrow run here (same seconds, 1 thread; `--workers N`: the native engine runs
@@ -248,7 +250,10 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     return fps, h, res, rots, total, polys
 
 
-#: ESICUP grids: at most this many cells (rows x the strip length at 85% density), see the module docstring
+#: ESICUP: the masks and plans on a grid FINE times finer than the search's (``--fine``; 1: one grid; 4 did no
+#: better over five seeds, docs/density.md)
+FINE = 1
+#: ESICUP search grids: at most this many cells (rows x the strip length at 85% density), see the module docstring
 MAX_GRID = 260_000
 
 
@@ -262,24 +267,36 @@ def esicup_rows(d: dict, rows: int, max_grid: float = MAX_GRID) -> int:
     return int(min(rows, math.sqrt(max_grid * h / (total / h / 0.85))))
 
 
+def slid(plan, dens: float, extent: float) -> str:
+    """What the tray-grid phase of a two-level plan did: its slide moves and time, and the density before it
+    (about: the polygons' strip length plus what the slide took off the masks' used length)."""
+    opt = plan.settings["optimiser"]
+    before = dens * extent / (extent + opt["mapped_used_length_mm"] - plan.metrics["used_length_mm"])
+    return (f"{opt['slide_moves']} slide moves in {plan.timing_ms['fine'] / 1e3:.1f} s, "
+            f"{before:.2f}% before them")
+
+
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1,
-           max_grid: float = MAX_GRID, first_seed: int = 0) -> None:
+           max_grid: float = MAX_GRID, first_seed: int = 0, fine: int = FINE) -> None:
     how = (f"one thread, seed {first_seed}" if workers == 1 else
            f"{workers} workers (seeds {first_seed}-{first_seed + workers - 1}, the best kept; sparrow {workers} threads)")
-    print(f"4. ESICUP strip packing, {seconds:g} s each, raster {rows} cells across the strip (fewer where the grid "
-          f"would exceed {max_grid:,.0f} cells), gap 0, {how}")
+    grid = (f"masks and plans on a {fine} times finer grid, searched on a grid of {rows} cells across the strip "
+            f"(fewer where it would exceed {max_grid:,.0f} cells)" if fine > 1 else
+            f"raster {rows} cells across the strip (fewer where the grid would exceed {max_grid:,.0f} cells)")
+    print(f"4. ESICUP strip packing, {seconds:g} s each, {grid}, gap 0, {how}")
     print(f"   {'instance':9s} {'items':>5s} {'rows':>5s} {'cell':>7s} {'native %':>9s} {'masks %':>8s} {'sparrow here %':>15s} {'published median':>17s}"
           f" {'raster ceiling':>15s}")
     diffs, losses = [], []
     for name in names:
         path = SHARED / "esicup" / f"{name}.json"
         d = json.loads(path.read_text())
-        n_rows = esicup_rows(d, rows, max_grid)
+        n_rows = esicup_rows(d, rows, max_grid) * fine  # the plans' grid; the search's is fine times coarser
         fps, h, res, rots, total, polys = esicup_footprints(path, n_rows)
         est = total / h
         length = max(est / 0.45, max(max(f.shape_px) * res for f in fps) * 1.2)
         tray = Tray(length, h, res)
-        s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area")
+        s = PackSettings(hand=None, gap_mm=0.0, rotations=rots, order="area",
+                         search_res_mm=fine * res if fine > 1 else None)
         t = time.perf_counter()
         p = optimise_portfolio(fps, tray, s, time_budget_s=seconds, seed=first_seed, workers=workers, wall_cap_s=WALL_CAP)
         tn = time.perf_counter() - t
@@ -312,7 +329,9 @@ def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: 
         print(f"   {name:9s} {len(fps):5d} {n_rows:5d} {res:7.3f} {dens:9.2f} {dens_mask:8.2f} {sp:15.2f} {pub:17.2f} {ceiling:15.2f}  "
               f"(placed {p.metrics['placed']}/{len(fps)}, check {'ok' if ok else 'INVALID'}, polygon overlap {overlap:.3g}, "
               f"{'inside the strip' if inside else 'OUTSIDE THE STRIP'}, {tn:.0f} s, "
-              f"{p.settings.get('optimiser', {}).get('moves', 0)} moves)", flush=True)
+              f"{p.settings.get('optimiser', {}).get('moves', 0)} moves"
+              + (f", {slid(p, dens, x1 - x0)}" if fine > 1 and "slide_moves" in p.settings.get("optimiser", {}) else "")
+              + ")", flush=True)
     good = [x for x in diffs if not math.isnan(x)]
     if good:
         print(f"   mean gap to sparrow's published median: {statistics.mean(good):.2f} points over {len(good)} "
@@ -334,12 +353,16 @@ def main() -> None:
                          "(sparrow as many threads)")
     ap.add_argument("--first-seed", type=int, default=0,
                     help="ESICUP: the first seed (seeds S..S+workers-1; docs/density.md's tables use 0)")
+    ap.add_argument("--fine", type=int, default=FINE,
+                    help="ESICUP: masks and plans on a grid this many times finer than the search's (1: one grid)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
     ap.add_argument("--no-sparrow", action="store_true", help="skip the sparrow columns")
     ap.add_argument("--seeds", type=int, default=16, help="seed spread: seeds 0..seeds-1")
     ap.add_argument("--wall-cap", type=float, default=math.inf,
                     help="wall-clock cap of each optimiser run in s (default: none, the work budget alone)")
     args = ap.parse_args()
+    if args.fine < 1:
+        ap.error("--fine must be 1 or more")
     global WALL_CAP
     WALL_CAP = args.wall_cap
     cv2.setNumThreads(1)
@@ -356,7 +379,7 @@ def main() -> None:
         capacity(all_fps, args.draws, sparrow)
     if "esicup" in parts:
         esicup(args.seconds, args.rows, sparrow, args.instances.split(","), args.workers, args.max_grid,
-               args.first_seed)
+               args.first_seed, args.fine)
     if "spread" in parts:
         spread(all_fps, args.seeds)
 
