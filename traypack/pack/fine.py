@@ -120,7 +120,7 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
     idx = [i for i, v in enumerate(lay) if v is not None]
     if not idx:
         return lay, 0
-    gh, gw = engine.grid_shape
+    gh = engine.grid_shape[0]
     walls = engine.walls.astype(np.float32)
     base = engine._padded(engine.tray.occupied_grid()).astype(np.float32)
     f32: dict[tuple[int, str], np.ndarray] = {}
@@ -165,9 +165,9 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
             if rr.size == 0:
                 continue
             nr, nc = rr + ra, cc + ca
-            j = int(np.lexsort((nr, np.abs(nr - r0), nc))[0])
-            if nc[j] < c0:
-                lay[i] = (kern, int(nr[j]), int(nc[j]))
+            pick = int(np.lexsort((nr, np.abs(nr - r0), nc))[0])
+            if nc[pick] < c0:
+                lay[i] = (kern, int(nr[pick]), int(nc[pick]))
                 moved += 1
         moves += moved
         if not moved:
