@@ -203,11 +203,16 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     return Kernel(yaw_deg=float(yaw_deg), core=core, body=body, hit=hit, cx=float(cx), cy=float(cy), bbox=bbox, fingers=fingers)
 
 
+#: Empty cells kept around a pooled kernel's canvas (the fine raster's own margin pools into at most one cell)
+POOL_MARGIN = 2
+
+
 def _pooled(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm: np.ndarray | None,
             offset: tuple[float, float] | None, k: int) -> Kernel:
     """:func:`rasterise` with ``pool=k``: the kernel on the grid ``k`` times finer (with the sub-cell part of
     ``offset`` times ``k``, if any), shifted by the whole fine cells (0 .. k - 1 along each axis) whose pooled
-    core has the fewest cells (ties: the smallest shifts), padded to whole cells and pooled with any."""
+    core has the fewest cells (ties: the smallest shifts), padded to whole cells with ``POOL_MARGIN`` more cells on
+    every side and pooled with any."""
     fine_off = None
     if offset is not None:
         ox, oy = offset[0] * k, offset[1] * k
@@ -215,8 +220,9 @@ def _pooled(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm
     kf = rasterise(fp, yaw_deg, res / k, gap_mm, fingers_mm=fingers_mm, offset=fine_off)
     kh, kw = kf.shape
 
-    def grow(a: np.ndarray, sx: int, sy: int) -> np.ndarray:
-        out = np.zeros((-(-(kh + sy) // k) * k, -(-(kw + sx) // k) * k), dtype=bool)
+    def grow(a: np.ndarray, sx: int, sy: int, tail: int = 0) -> np.ndarray:
+        """``a`` shifted by (sx, sy) fine cells, with ``tail`` more after it, on a canvas of whole cells."""
+        out = np.zeros((-(-(kh + sy + tail) // k) * k, -(-(kw + sx + tail) // k) * k), dtype=bool)
         out[sy : sy + kh, sx : sx + kw] = a
         return out
 
@@ -226,8 +232,12 @@ def _pooled(fp: Footprint, yaw_deg: float, res: float, gap_mm: float, fingers_mm
     best = min(((int(np.count_nonzero(pool_any(grow(kf.core, sx, sy)))), sy, sx)
                 for sy in range(k) for sx in range(k)))
     _, sy, sx = best
-    parts = {n: grow(getattr(kf, n), sx, sy) for n in ("core", "body", "hit")}
-    fingers = None if kf.fingers is None else grow(kf.fingers, sx, sy)
+    # POOL_MARGIN empty cells around the pooled canvas, as the plain kernels have: the contact ring of the Compact
+    # score is computed within the canvas, and a core on the canvas edge would lose its ring there
+    m = POOL_MARGIN * k
+    sx, sy = sx + m, sy + m
+    parts = {n: grow(getattr(kf, n), sx, sy, m) for n in ("core", "body", "hit")}
+    fingers = None if kf.fingers is None else grow(kf.fingers, sx, sy, m)
     c0, c1, r0, r1 = kf.bbox
     fine = Kernel(yaw_deg=kf.yaw_deg, cx=kf.cx + sx, cy=kf.cy + sy, bbox=(c0 + sx, c1 + sx, r0 + sy, r1 + sy),
                   fingers=fingers, **parts)
