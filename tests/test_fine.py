@@ -22,6 +22,7 @@ from traypack.pack.fine import SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, s
 from traypack.pack.optimise import _exact_ok, optimise
 from traypack.pack.planner import pad_for
 from traypack.pack.raster import rasterise
+from traypack.pack.strategies import contact_ring
 from traypack.pack.validate import check_plan
 
 HAND = Hand("t", 20.0, 8.0, 80.0)
@@ -53,6 +54,8 @@ def test_pooled_kernel_covers_the_fine_kernel_at_the_same_pose(kind, a, b, mpp, 
         assert (getattr(kf, part).reshape(kc.shape[0], k, kc.shape[1], k).any(axis=(1, 3)) == getattr(kc, part)).all()
     if kf.fingers is not None:
         assert not (kf.fingers & ~blocks(kc.fingers, k)).any()
+    # empty cells all around, as the plain kernels have: the contact ring of the Compact score is whole
+    assert contact_ring(kc.core).sum() == contact_ring(np.pad(kc.core, 1)).sum()
     # the fine kernel is the footprint rasterised on the fine grid: the same cells as a direct rasterisation
     if offset is None:
         direct = rasterise(fp, yaw, res, gap, fingers_mm=fingers)
