@@ -19,9 +19,10 @@
 4. ESICUP strip packing (../shared/esicup): each instance searched on a grid of ``strip_height / rows`` units per
    cell, rows = min(ROWS, floor(sqrt(MAX_GRID x strip_height / L))) (ROWS = 400 by default, `--rows`; MAX_GRID =
    260,000 cells, `--max-grid`; L the strip length at 85% density): 400 cells across, fewer on long strips, whose
-   grids would make every DFT move slow (albano 352, trousers 283 rows; the others 400); `--fine K` (default 1:
-   one grid) puts the masks and plans on a grid K times finer than the search's (the two-level search of
-   `traypack.pack.fine`, ``PackSettings.search_res_mm``; K = 4: 1600 cells across, albano 1408, trousers 1132);
+   grids would make every DFT move slow (albano 352, trousers 283 rows; the others 400); the masks and plans
+   on the grid FINE = 4 times finer (`--fine`; 1600 cells across, albano 1408, trousers 1132: the two-level search
+   of `traypack.pack.fine`, ``PackSettings.search_res_mm``; `--fine 1`: one grid, the benchmark until the eleventh
+   stop);
    each polygon's mask its tightest cover over 8 x 8 sub-cell positions (every cell whose interior the
    polygon's interior meets: conservative; `traypack.pack.polygon_mask`), and every plan's placed polygons
    checked for overlaps independently of the masks (`placed_overlap`, printed);
@@ -250,9 +251,9 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     return fps, h, res, rots, total, polys
 
 
-#: ESICUP: the masks and plans on a grid FINE times finer than the search's (``--fine``; 1: one grid; 4 did no
-#: better over five seeds, docs/density.md)
-FINE = 1
+#: ESICUP: the masks and plans on a grid FINE times finer than the search's (``--fine``; 1: one grid, the
+#: benchmark until the eleventh stop; over five seeds 4 is 0.57 points closer to sparrow's medians, docs/density.md)
+FINE = 4
 #: ESICUP search grids: at most this many cells (rows x the strip length at 85% density), see the module docstring
 MAX_GRID = 260_000
 
