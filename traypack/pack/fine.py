@@ -133,10 +133,25 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
         return a
 
     xc, yr = SLIDE_COLS * k, SLIDE_ROWS * k
+    # every object's canvas box (top row, left column, bottom, right; padded cells), kept as the objects move
+    box = np.array([[lay[i][1], lay[i][2], lay[i][1] + lay[i][0].shape[0], lay[i][2] + lay[i][0].shape[1]]  # type: ignore[index]
+                    for i in idx], dtype=np.int64)
+    pos = {i: n for n, i in enumerate(idx)}
+    # an object is tested again only when something moved within its window since its last test (the test would
+    # otherwise see the same cells and find the same answer)
+    dirty = np.ones(len(idx), dtype=bool)
+
+    def touch(r_a: int, c_a: int, r_b: int, c_b: int) -> None:
+        """Mark the objects whose window meets the box [r_a, r_b) x [c_a, c_b)."""
+        dirty[(box[:, 0] - yr < r_b) & (box[:, 2] + yr > r_a) & (box[:, 1] - xc < c_b) & (box[:, 3] > c_a)] = True
+
     moves = 0
     for _ in range(SLIDE_PASSES):
         moved = 0
         for i in sorted(idx, key=lambda j: (lay[j][2] + lay[j][0].bbox[0], j)):  # type: ignore[index]
+            if not dirty[pos[i]]:
+                continue
+            dirty[pos[i]] = False
             kern, r0, c0 = lay[i]  # type: ignore[misc]
             kh, kw = kern.shape
             ra, rb = max(0, r0 - yr), min(gh, r0 + kh + yr)
@@ -145,14 +160,14 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
                 continue
             earlier = base[ra:rb, ca:cb].copy()  # what i's hit zone must avoid
             later = np.zeros_like(earlier)  # what i's core must avoid (hit zones of later objects)
-            for j in idx:
+            near = (box[:, 0] < rb) & (box[:, 2] > ra) & (box[:, 1] < cb) & (box[:, 3] > ca)
+            for n in np.flatnonzero(near):
+                j = idx[int(n)]
                 if j == i:
                     continue
                 kj, rj, cj = lay[j]  # type: ignore[misc]
                 hj, wj = kj.shape
                 r_lo, r_hi, c_lo, c_hi = max(ra, rj), min(rb, rj + hj), max(ca, cj), min(cb, cj + wj)
-                if r_lo >= r_hi or c_lo >= c_hi:
-                    continue
                 src = (slice(r_lo - rj, r_hi - rj), slice(c_lo - cj, c_hi - cj))
                 dst = (slice(r_lo - ra, r_hi - ra), slice(c_lo - ca, c_hi - ca))
                 if rank[j] < rank[i]:
@@ -168,6 +183,9 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
             pick = int(np.lexsort((nr, np.abs(nr - r0), nc))[0])
             if nc[pick] < c0:
                 lay[i] = (kern, int(nr[pick]), int(nc[pick]))
+                touch(r0, c0, r0 + kh, c0 + kw)
+                box[pos[i]] = (nr[pick], nc[pick], nr[pick] + kh, nc[pick] + kw)
+                touch(int(nr[pick]), int(nc[pick]), int(nr[pick]) + kh, int(nc[pick]) + kw)
                 moved += 1
         moves += moved
         if not moved:
