@@ -732,18 +732,22 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
                 (1.0 - FINE_SHARE) * time_budget_s, seed, (1.0 - FINE_SHARE) * cap)
     t1 = time.perf_counter()
     res = tray.mm_per_px
-    pad = pad_for([v[0].fine for v in r.best if v is not None and v[0].fine is not None])
-    start = to_fine(r.best, r.full.pad, k, pad)
-    full = FeasibilityEngine(tray, pad)
     info = _info(r.stats, time_budget_s, seed)
     opt = info["optimiser"]
     opt["search_res_mm"] = k * res
     opt["search_used_length_mm"] = float(max(_right(r.best, r.full.pad) - r.full.pad, 0)) * k * res
-    if not direct_ok(full, start, r.order):
+
+    def fallback(why: str) -> Plan:  # never expected: the constructive plan on the tray's grid
         plan = plan_objects(footprints, tray, settings)
-        opt["fallback"] = "the search's layout is not feasible on the tray's grid: the constructive plan"
+        opt["fallback"] = why + ": the constructive plan"
         plan.settings.update(info)
         return plan
+
+    pad = pad_for([v[0].fine for v in r.best if v is not None and v[0].fine is not None])
+    start = to_fine(r.best, r.full.pad, k, pad)
+    full = FeasibilityEngine(tray, pad)
+    if not direct_ok(full, start, r.order):
+        return fallback("the search's layout is not feasible on the tray's grid")
     opt["mapped_used_length_mm"] = float(max(_right(start, pad) - pad, 0)) * res  # before the slide
     rank = {i: n for n, i in enumerate(r.order)}
     best, moves = slide(full, start, rank, k)
@@ -757,11 +761,7 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
         plan = layout_to_plan(footprints, tray, settings, r.objs, r.order, full, lay, timing, info)
         if check_plan(plan, footprints, tray, hand=settings.hand, gap_mm=settings.gap_mm).ok:
             return plan
-        r.stats.rejected_by_check += 1
-    plan = plan_objects(footprints, tray, settings)  # never expected: both passed the direct test
-    opt["fallback"] = "the independent check refused the search's layout: the constructive plan"
-    plan.settings.update(info)
-    return plan
+    return fallback("the independent check refused the search's layout")
 
 
 def _kernel_choice(search: _Search, objs: Sequence[ObjectKernels], i: int, current: tuple[Kernel, int, int] | None,
