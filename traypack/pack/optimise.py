@@ -104,7 +104,10 @@ WORK_PER_SECOND = 2.0e7
 #: 205.8 / 217.8).
 ORDER_SHARE = 0.5
 ORDER_SHARE_LONG = 0.05
-LONG_LIST = 16
+#: 11 (16 before): ESICUP's fu (12 objects) at 60 s, five seeds, 86.77% against 86.13 with the half share (4 of 5
+#: seeds better; the better of seeds 0-1 86.03 against 86.26); capacity (lists of 12-15 objects in some draws)
+#: 10.42 objects against 10.40. The YCB seven and every list of up to 11 objects keep the half share.
+LONG_LIST = 11
 
 #: The order search's moves pick the two places they change with weights (place index + 1) ** this: the search
 #: works mostly on the end of the building order, where the rows are completed, and such a change is cheaper to
