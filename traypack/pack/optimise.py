@@ -98,7 +98,8 @@ WORK_PER_SECOND = 2.0e7
 #: separator makes more of the rest (ESICUP at 60 s, 20-99 objects: mean gap to sparrow's published medians
 #: 7.55 points at 0.5, 7.02 at 0.3, 6.85 at 0.15; at 0.3 and 0.15 six of the nine long instances ended equal; one
 #: grid, 0.05: 6.22 against 6.20 over three seeds). With two grids (the benchmark's ``search_res_mm``) 0.05 is
-#: better: five seeds, one worker, 5.54 points against 5.80; two workers 5.04 against 5.21 (docs/density.md); 0
+#: better: five seeds, one worker, 5.54 points against 5.80; two workers 5.04 against 5.21 (fu still at the half
+#: share, ``LONG_LIST`` 16; with 11 below: 5.48 and 5.07, docs/density.md); 0
 #: (no order search) 5.67 / 5.45 on seeds 2 / 3, against 5.90 / 5.25 at 0.05.
 #: On the seven YCB objects 0.3 was worse (48 seeds at 1 s: 207.5 / 219.7 mm with HSR at gap 0 / 2 against
 #: 205.8 / 217.8).
