@@ -269,12 +269,13 @@ def esicup_rows(d: dict, rows: int, max_grid: float = MAX_GRID) -> int:
 
 
 def slid(plan, dens: float, extent: float) -> str:
-    """What the tray-grid phase of a two-level plan did: its slide moves and time, and the density before it
-    (about: the polygons' strip length plus what the slide took off the masks' used length)."""
+    """What the tray-grid phase of a two-level plan did: its slide moves, its shortening attempts (and how many
+    succeeded), its time, and the density before it (about: the polygons' strip length plus what the phase took
+    off the masks' used length)."""
     opt = plan.settings["optimiser"]
     before = dens * extent / (extent + opt["mapped_used_length_mm"] - plan.metrics["used_length_mm"])
-    return (f"{opt['slide_moves']} slide moves in {plan.timing_ms['fine'] / 1e3:.1f} s, "
-            f"{before:.2f}% before them")
+    return (f"{opt['slide_moves']} slide moves, {opt.get('shorten_done', 0)} of {opt.get('shorten_attempts', 0)} "
+            f"shortenings in {plan.timing_ms['fine'] / 1e3:.1f} s, {before:.2f}% before them")
 
 
 def esicup(seconds: float, rows: int, sparrow: bool, names: list[str], workers: int = 1,

@@ -18,7 +18,8 @@ from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack import Hand, PackSettings, Tray
 from traypack.pack.feasibility import FeasibilityEngine
-from traypack.pack.fine import SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, search_factor, slide, to_fine
+from traypack.pack.fine import (SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
+                                to_fine)
 from traypack.pack.optimise import _exact_ok, optimise
 from traypack.pack.planner import pad_for
 from traypack.pack.raster import rasterise
@@ -78,6 +79,12 @@ def test_coarse_tray_pools_floor_and_occupancy() -> None:
     assert search_factor(None, 1.0) == 1 and search_factor(3.0, 1.5) == 2
     with pytest.raises(BadInput, match="whole multiple"):
         search_factor(2.5, 1.0)
+
+
+def random_boxes(rng: np.random.Generator, n: int) -> list[Footprint]:
+    """``n`` rectangles of 8-29 x 8-29 cells at 1 mm per cell."""
+    return [Footprint(f"o{i}", rect_mask(int(rng.integers(8, 30)), int(rng.integers(8, 30))), 1.0, 1.0)
+            for i in range(n)]
 
 
 def random_layout(rng: np.random.Generator, tray: Tray, fps: list[Footprint], k: int, gap: float,
@@ -142,12 +149,48 @@ def test_slide_keeps_feasibility_and_ends_where_nothing_moves_left(seed) -> None
                 assert not direct_ok(eng, trial, order), (i, r, c)
 
 
+def test_shorten_keeps_feasibility_kernels_and_never_lengthens() -> None:
+    """From slid random layouts (with and without the hand, gaps and a pre-occupied corner): the result is
+    feasible in execution order, each object keeps its kernel, the used length never grows, the same rng seed
+    gives the same layout, and some layouts the slide left do get shorter (objects moving together)."""
+    shorter = 0
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        hand = HAND if seed % 2 else None
+        gap = 2.0 if seed % 3 == 0 else 0.0
+        fps = [Footprint(f"o{i}", rect_mask(int(rng.integers(8, 30)), int(rng.integers(8, 30))) if i % 2 else
+                         disc_mask(int(rng.integers(8, 26))), 1.0, float(i + 1)) for i in range(6)]
+        occ = np.zeros((60, 120), bool)
+        occ[:8, :12] = True
+        tray = Tray(120.0, 60.0, 1.0, 1.0, occupied=occ)
+        k = 3
+        lay, eng, order = random_layout(rng, tray, fps, k, gap, hand)
+        rank = {i: n for n, i in enumerate(order)}
+        slid, _ = slide(eng, lay, rank, k)
+        outs = [shorten(eng, slid, rank, order, k, 2.0e6, np.random.default_rng(seed)) for _ in range(2)]
+        out, attempts, done, clock = outs[0]
+        assert outs[1][0] == out and outs[1][1:] == (attempts, done, clock)  # deterministic per rng seed
+        assert not clock and attempts >= done >= 0
+        assert direct_ok(eng, out, order) and _exact_ok(eng, out, order)
+        assert all((a is None) == (b is None) and (a is None or a[0] is b[0]) for a, b in zip(slid, out))
+        assert right_edge(out) <= right_edge(slid)
+        assert (right_edge(out) < right_edge(slid)) == (done > 0)
+        shorter += done > 0
+    assert shorter >= 6, shorter
+
+
+def test_shorten_stops_on_work_and_clock() -> None:
+    rng = np.random.default_rng(5)
+    lay, eng, order = random_layout(rng, Tray(120.0, 60.0, 1.0), random_boxes(rng, 5), 2, 0.0, None)
+    rank = {i: n for n, i in enumerate(order)}
+    assert shorten(eng, lay, rank, order, 2, 0.0, np.random.default_rng(0)) == (lay, 0, 0, False)
+    out, attempts, done, clock = shorten(eng, lay, rank, order, 2, 1.0e9, np.random.default_rng(0), deadline=0.0)
+    assert out == lay and done == 0 and clock
+
+
 def test_direct_check_agrees_with_the_exact_check() -> None:
     rng = np.random.default_rng(7)
-    fps = [Footprint(f"o{i}", rect_mask(int(rng.integers(8, 30)), int(rng.integers(8, 30))), 1.0, 1.0)
-           for i in range(4)]
-    tray = Tray(90.0, 50.0, 1.0)
-    lay, eng, order = random_layout(rng, tray, fps, 2, 2.0, HAND)
+    lay, eng, order = random_layout(rng, Tray(90.0, 50.0, 1.0), random_boxes(rng, 4), 2, 2.0, HAND)
     seen = set()
     for _ in range(60):
         trial = list(lay)
@@ -201,6 +244,8 @@ def test_two_level_is_deterministic_and_tighter_than_its_search_grid() -> None:
     opt = a.settings["optimiser"]
     assert opt["slide_moves"] > 0
     assert a.metrics["used_length_mm"] < opt["search_used_length_mm"]
+    assert a.metrics["used_length_mm"] <= opt["slid_used_length_mm"] <= opt["mapped_used_length_mm"]
+    assert opt["shorten_attempts"] >= opt["shorten_done"] >= 0
     assert a.tray["mm_per_px"] == 0.5 and "fine_factor" not in a.tray
 
 

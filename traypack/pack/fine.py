@@ -6,7 +6,9 @@ its search on :func:`coarse_tray` (K x K tray cells per search cell, so the DFTs
 result onto the tray's grid (:func:`to_fine`: every object keeps its pose exactly) and slides the objects toward
 x = 0 there (:func:`slide`), where the footprints are rasterised finely: each search-grid kernel covers its
 tray-grid kernel, so the search's layouts leave up to a search cell of air around every object, which the slide
-takes back. The slide is deterministic (no random draws, no clock).
+takes back. The slide is deterministic (no random draws, no clock). Then :func:`shorten` reduces the used length
+cell by cell on the tray's grid, as the search's strip-length reduction does on its own, with small local moves
+only: what no object can take back alone, several moving together can.
 
 Frames and grids: see :mod:`traypack.pack.tray` (columns along +x from the origin side, row 0 the far edge) and
 :mod:`traypack.pack.feasibility` (padded grids). Search cell (r, c) covers tray cells K r .. K r + K - 1 and
@@ -16,6 +18,7 @@ K c .. K c + K - 1 (both grids start at x = 0 and at the far edge y = width).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import cv2
@@ -24,6 +27,7 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.raster import Kernel
+from traypack.pack.separator import Separator
 from traypack.pack.tray import Tray
 
 Layout = list[tuple[Kernel, int, int] | None]
@@ -35,6 +39,13 @@ SLIDE_COLS = 3
 SLIDE_ROWS = 2
 #: Passes of the slide over all objects at most (it stops earlier when a pass moves nothing).
 SLIDE_PASSES = 50
+#: Share of the time budget for :func:`shorten` (taken from the search, charged as work like the search).
+SHORTEN_SHARE = 0.05
+#: Work per unit the separator charges in :func:`shorten` (a local move's window cells and bookkeeping; see
+#: :data:`traypack.pack.separator.LOCAL_WORK`), in the budget's units (``WORK_PER_SECOND``).
+SHORTEN_WORK = 0.12
+#: Reach of a local move of :func:`shorten`, in search cells (k tray cells each).
+SHORTEN_REACH = 2
 
 
 def search_factor(search_res_mm: float | None, tray_res_mm: float) -> int:
@@ -191,3 +202,51 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
         if not moved:
             break
     return lay, moves
+
+
+def right_edge(layout: Layout) -> int:
+    """The padded column one past the rightmost core cell of ``layout`` (0 when nothing is placed)."""
+    return max((c0 + kern.bbox[1] for v in layout if v is not None for kern, _, c0 in [v]), default=0)
+
+
+def shorten(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], order: Sequence[int], k: int,
+            work: float, rng: np.random.Generator, deadline: float = math.inf) -> tuple[Layout, int, int, bool]:
+    """Strip-length reduction on the tray's grid: set the limit one cell short of ``layout``'s used length, push
+    the objects past it inside (:meth:`Separator.shrink`), remove the overlaps with local moves only (each object
+    at its own kernel, within ``SHORTEN_REACH * k`` cells of where it is) and keep the result when it is
+    feasible (:func:`direct_ok` in execution ``order``); repeat until ``work`` (in the budget's units, see
+    ``SHORTEN_WORK``) is spent or ``time.perf_counter()`` passes ``deadline``. ``layout`` must be feasible.
+
+    Returns (the shortest feasible layout, attempts, attempts that succeeded, stopped by the clock). Every
+    object keeps its kernel (yaw and sub-cell offset), so the slide's and the plan's kernels are the search's."""
+    feas = list(layout)
+    placeable = [i for i, v in enumerate(feas) if v is not None]
+    if not placeable or work <= 0:
+        return feas, 0, 0, False
+    spent = [0.0]
+
+    def charge(w: float) -> None:
+        spent[0] += SHORTEN_WORK * w
+
+    def out_of_work() -> bool:
+        return spent[0] >= work or time.perf_counter() > deadline
+
+    base = engine._padded(engine.tray.occupied_grid())
+    kernels = [[v[0]] if v is not None else [] for v in feas]
+    sep = Separator(engine, base, kernels, rank, placeable, charge, yaw_samples=0, local_p=1.0,
+                    radius=SHORTEN_REACH * k)
+    cells = float(engine.grid_shape[0] * engine.grid_shape[1])
+    length = right_edge(feas)
+    attempts = done = 0
+    while not out_of_work():
+        target = length - 1
+        trial = sep.shrink(feas, target, rng)
+        if right_edge(trial) > target:
+            break  # an object cannot move left of the target at all
+        attempts += 1
+        charge(cells)  # every attempt costs work, so the loop always ends
+        res, ok = sep.separate(trial, target, rng, out_of_work)
+        if ok and right_edge(res) <= target and direct_ok(engine, res, order):
+            feas, length = res, right_edge(res)
+            done += 1
+    return feas, attempts, done, time.perf_counter() > deadline

@@ -36,9 +36,11 @@ Search, in three phases (shares of the budget: :func:`order_share`, then the res
 
 Two grids (``PackSettings.search_res_mm``, ``--search-resolution``; :mod:`traypack.pack.fine`): the search above
 runs on a grid K times coarser than the tray's, with each footprint rasterised on the tray's grid and pooled
-(``rasterise(..., pool=K)``); its best layout is mapped onto the tray's grid at the same poses and slid toward
-x = 0 there (deterministic, no random draws). The plan is valid on the tray's grid and never longer than the
-search grid's layout, which is never worse than the search grid's constructive plan.
+(``rasterise(..., pool=K)``); its best layout is mapped onto the tray's grid at the same poses, slid toward
+x = 0 there (deterministic, no random draws), shortened cell by cell with the separator's local moves
+(:func:`traypack.pack.fine.shorten`, ``SHORTEN_SHARE`` of the budget, charged as work) and slid again. The plan
+is valid on the tray's grid and never longer than the search grid's layout, which is never worse than the
+search grid's constructive plan.
 
 Determinism: the search does not stop on the clock. The budget is converted into a fixed amount of *work*
 (``WORK_PER_SECOND`` DFT-pixel units per second of budget: every all-positions query, contact map and state
@@ -65,7 +67,7 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
-from traypack.pack.fine import FINE_SHARE, coarse_tray, direct_ok, search_factor, slide, to_fine
+from traypack.pack.fine import FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_ok, search_factor, shorten, slide, to_fine
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.planner import (
     BuildState,
@@ -728,15 +730,17 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
 
 def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, k: int, time_budget_s: float,
                seed: int, wall_cap_s: float | None) -> Plan:
-    """The search on the grid ``k`` times coarser (:func:`traypack.pack.fine.coarse_tray`, ``1 - FINE_SHARE``
-    of the budget and of the cap), its best layout mapped onto ``tray``'s grid at the same poses and slid toward
-    x = 0 there (:mod:`traypack.pack.fine`). The plan is valid on ``tray``'s grid; should the mapped layout not
+    """The search on the grid ``k`` times coarser (:func:`traypack.pack.fine.coarse_tray`, ``1 - FINE_SHARE -
+    SHORTEN_SHARE`` of the budget and of the cap), its best layout mapped onto ``tray``'s grid at the same poses,
+    slid toward x = 0 there, shortened (``SHORTEN_SHARE`` of the budget) and slid again (:mod:`traypack.pack.fine`).
+    The plan is valid on ``tray``'s grid; should the mapped layout not
     be (never seen: each search-grid kernel covers its tray-grid kernel), the constructive plan on ``tray``'s
     grid is returned instead."""
     t0 = time.perf_counter()
     cap = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
+    share = 1.0 - FINE_SHARE - SHORTEN_SHARE
     r = _search(footprints, coarse_tray(tray, k), replace(settings, search_res_mm=None),
-                (1.0 - FINE_SHARE) * time_budget_s, seed, (1.0 - FINE_SHARE) * cap)
+                share * time_budget_s, seed, share * cap)
     t1 = time.perf_counter()
     res = tray.mm_per_px
     info = _info(r.stats, time_budget_s, seed)
@@ -760,6 +764,17 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
     best, moves = slide(full, start, rank, k)
     if not direct_ok(full, best, r.order):  # never expected: the slide keeps feasibility
         best, moves = start, 0
+    opt["slid_used_length_mm"] = float(max(_right(best, pad) - pad, 0)) * res
+    short, attempts, done, clock = shorten(full, best, rank, r.order, k,
+                                           SHORTEN_SHARE * time_budget_s * WORK_PER_SECOND,
+                                           np.random.default_rng((seed, 1)), t0 + cap)
+    if done:
+        short, more = slide(full, short, rank, k)
+        if direct_ok(full, short, r.order):  # never expected otherwise: shorten and slide keep feasibility
+            best, moves = short, moves + more
+    opt["shorten_attempts"], opt["shorten_done"] = attempts, done
+    if clock:
+        opt["stopped_by"] = "clock"
     opt["slide_moves"] = moves
     t2 = time.perf_counter()
     timing = {"construct": r.timing["construct"], "search": r.timing["search"],

@@ -105,10 +105,13 @@ class Separator:
         placeable: indices of the objects that take part (all placed in the layouts given).
         charge: called with the work of every DFT (its grid cells), for the caller's budget.
         yaw_samples: yaws tried per move besides the object's current one.
+        local_p: share of the moves that are local (default ``LOCAL_P``).
+        radius: reach of a local move in cells (default ``LOCAL_RADIUS`` x the grid's rows, at least 4).
     """
 
     def __init__(self, engine: FeasibilityEngine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]], rank: dict[int, int],
-                 placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3) -> None:
+                 placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3,
+                 local_p: float = LOCAL_P, radius: int | None = None) -> None:
         self.eng = engine
         self.base = base
         self.kernels = kernels
@@ -132,7 +135,8 @@ class Separator:
         # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
         # so a move weighs every other object's depth against its own hit (one channel, one DFT less per yaw)
         self.symmetric = all(k.fingers is None for ks in kernels for k in ks)
-        self.radius = max(4, int(round(LOCAL_RADIUS * engine.grid_shape[0])))
+        self.local_p = local_p
+        self.radius = max(4, int(round(LOCAL_RADIUS * engine.grid_shape[0]))) if radius is None else radius
 
     # -- pieces ------------------------------------------------------------------------------------------------
     def spec(self, k: Kernel, part: str) -> np.ndarray:
@@ -400,7 +404,7 @@ class Separator:
                 colliding = [i for i in self.placeable if per[i] > 0]
                 rng.shuffle(colliding)
                 for i in colliding:
-                    if LOCAL_P > 0 and rng.random() < LOCAL_P:
+                    if self.local_p > 0 and rng.random() < self.local_p:
                         lay[i] = self.move_local(lay, i, limit, rng, self.radius)
                     else:
                         lay[i] = self.move(lay, i, limit, rng)
