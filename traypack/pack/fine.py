@@ -204,7 +204,7 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
     return lay, moves
 
 
-def right_edge(layout: Layout) -> int:
+def right_edge(layout: Sequence[tuple[Kernel, int, int] | None]) -> int:
     """The padded column one past the rightmost core cell of ``layout`` (0 when nothing is placed)."""
     return max((c0 + kern.bbox[1] for v in layout if v is not None for kern, _, c0 in [v]), default=0)
 

@@ -67,7 +67,8 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
-from traypack.pack.fine import FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_ok, search_factor, shorten, slide, to_fine
+from traypack.pack.fine import (FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
+                                to_fine)
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.planner import (
     BuildState,
@@ -488,7 +489,7 @@ def _coarser_yaws(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
 
 def _right(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> int:
     """Padded column one past the rightmost core cell of the layout (``pad`` when empty)."""
-    return max((c0 + k.bbox[1] for v in layout if v is not None for k, _, c0 in [v]), default=pad)
+    return right_edge(layout) if any(v is not None for v in layout) else pad
 
 
 def _proxy(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> float:
