@@ -82,6 +82,12 @@ class FeasibilityEngine:
         self.queries = 0
 
     # -- spectra ---------------------------------------------------------------------------------------------
+    @property
+    def walls_spectrum(self) -> np.ndarray | None:
+        """Float32 CCS spectrum of ``walls`` zero-padded to ``dft_shape`` (computed once, with the engine), None
+        when the usable floor is the tray's box (the valid ranges then keep every kernel off the walls)."""
+        return self._walls_spec
+
     def _spectrum(self, grid: np.ndarray) -> np.ndarray:
         self.spectra += 1
         return real_spectrum(grid, self.dft_shape)

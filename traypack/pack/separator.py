@@ -130,7 +130,7 @@ class Separator:
         self._depth: dict[int, np.ndarray] = {}
         self._keep: list[Kernel] = []
         self._f32s: dict[tuple[int, str], np.ndarray] = {}
-        self.walls_spec = None if engine.tray.walls_are_box else real_spectrum(engine.walls, engine.dft_shape)
+        self.walls_spec = engine.walls_spectrum  # the engine's own, not computed again
         self.base_f = base.astype(np.float32) * np.float32(BIG)
         # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
         # so a move weighs every other object's depth against its own hit (one channel, one DFT less per yaw)
