@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -11,15 +12,19 @@ from cli.common import DbOption, handles_bad_input
 from traypack.db import MaskDB
 from traypack.errors import BadInput
 from traypack.objects_file import read_objects_file
-from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size
-from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
+from traypack.pack import HSR, PackSettings, Tray, parse_hand, parse_tray_size
 from traypack.pack.fine import search_factor
-from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
+from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
 from traypack.pack.planner import DEFAULT_GAP_MM
+from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
+from traypack.pack.risk import DEFAULT_TRIALS, PlacementError, plan_risk
+from traypack.pack.safe import RiskSettings, plan_with_risk
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
 from traypack.plan import Plan, dumps_plan, write_atomic
 from traypack.render import render_plan, write_png
+
+SIZE_RE = re.compile(r"\s*[0-9]*\.?[0-9]+\s*[xX*]\s*[0-9]*\.?[0-9]+\s*")
 
 
 def register(app: typer.Typer) -> None:
@@ -39,6 +44,52 @@ def print_plan_summary(plan: Plan) -> None:
     typer.echo(f"placed {m['placed']}/{m['requested']} | used length {m['used_length_mm']:.0f} mm | "
                f"fill {100 * m['fill_ratio']:.1f}% | largest free rectangle {w:.0f}x{h:.0f} mm "
                f"({100 * m['remaining_usable_ratio']:.1f}% of the tray) | {plan.timing_ms.get('total', 0):.0f} ms")
+    keepouts = plan.tray.get("keepouts") or []
+    if keepouts:
+        typer.echo(f"kept free: {', '.join(k['label'] for k in keepouts)} (tray calibration "
+                   f"{str(plan.tray.get('calibration_sha256', ''))[:12]})")
+    r = m.get("risk")
+    if r:
+        typer.echo(f"risk at placement error {r['sigma_mm']:g} mm / {r['yaw_sigma_deg']:g} deg: P(collision) "
+                   f"{100 * r['p_collision']:.1f}%, P(overhang) {100 * r['p_overhang']:.1f}%, P(either) "
+                   f"{100 * r['p_either']:.1f}% (95% bound {100 * r['p_either_upper95']:.1f}%, {r['trials']} trials)")
+
+
+def resolve_tray(spec: str, resolution: float, margin_mm: float, tray_mask: Path | None,
+                 occupied: Path | None) -> Tray:
+    """The tray of ``--tray``: a size ``LENGTHxWIDTH`` (mm) or a tray calibration YAML (its size, and its markers
+    on the floor as keep-outs), with the floor and occupied images when given."""
+    if SIZE_RE.fullmatch(spec or ""):
+        length, width = parse_tray_size(spec)
+        t = Tray(length, width, resolution, margin_mm)
+        make = lambda **kw: Tray(length, width, resolution, margin_mm, **kw)  # noqa: E731
+    else:
+        from traypack.frames.calibration import read_tray_calibration
+
+        if not Path(spec).is_file():
+            raise BadInput(f"--tray {spec!r} is neither LENGTHxWIDTH nor a tray calibration file",
+                           "pass e.g. --tray 370x290 or --tray tray.yml")
+        calib = read_tray_calibration(spec)
+        t = Tray.from_calibration(calib, resolution, margin_mm)
+        make = lambda **kw: Tray.from_calibration(calib, resolution, margin_mm, **kw)  # noqa: E731
+    if tray_mask is not None or occupied is not None:
+        t = make(floor=load_grid_image(tray_mask, t.shape, "tray mask") if tray_mask else None,
+                 occupied=load_grid_image(occupied, t.shape, "occupied") if occupied else None)
+    return t
+
+
+def resolve_robot(robot: str | None, hand: str | None, sigma_mm: float | None,
+                  yaw_sigma_deg: float | None) -> tuple[object, PlacementError]:
+    """(hand, placement error) from ``--robot`` and the flags that override it (``--hand``,
+    ``--placement-sigma-mm``, ``--placement-yaw-sigma-deg``); without a robot: ``--hand`` (default hsr) and no error."""
+    from traypack.pack.robot import read_robot
+
+    prof = read_robot(robot) if robot is not None else None
+    the_hand = parse_hand(hand) if hand is not None else (prof.hand if prof is not None else HSR)
+    base = prof.error if prof is not None else PlacementError()
+    error = PlacementError(base.sigma_mm if sigma_mm is None else sigma_mm,
+                           base.yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
+    return the_hand, error
 
 
 @handles_bad_input
@@ -47,7 +98,7 @@ def pack(
     objects_file: Annotated[Path | None, typer.Option("--objects-file", help="Text file: one object name per line.")] = None,
     out: Annotated[Path, typer.Option("--out", help="Where to write plan.json.")] = Path("plan.json"),
     png: Annotated[Path | None, typer.Option("--png", help="Also draw the plan as a PNG.")] = None,
-    tray: Annotated[str, typer.Option("--tray", help="Inner tray size LENGTHxWIDTH in mm.")] = "370x290",
+    tray: Annotated[str, typer.Option("--tray", help="Inner tray size LENGTHxWIDTH in mm, or the tray calibration YAML that localize reads: its size, and its markers on the floor (grown by their quiet zone) kept free.")] = "370x290",
     resolution: Annotated[float, typer.Option("--resolution", help="Planning grid, mm per cell.")] = 1.0,
     search_resolution: Annotated[float | None, typer.Option("--search-resolution", help="The optimiser's search grid, mm per cell: a whole multiple of --resolution (default: --resolution itself). The search runs on the coarser grid, the plan is then compacted and checked on the --resolution grid: fine plans at the coarse grid's search speed.", show_default=False)] = None,
     margin_mm: Annotated[float, typer.Option("--margin-mm", help="Keep-out band along the walls, mm.")] = 0.0,
@@ -57,7 +108,12 @@ def pack(
     order: Annotated[str, typer.Option("--order", help="Execution order: height (lowest first), given, area.")] = "height",
     gap_mm: Annotated[float, typer.Option("--gap-mm", help="Clearance between objects, mm.")] = DEFAULT_GAP_MM,
     rotations: Annotated[int, typer.Option("--rotations", help="Number of evenly spaced yaws to try (24 = every 15 deg).")] = 24,
-    hand: Annotated[str, typer.Option("--hand", help="Finger clearance: hsr, none, or WIDTH,THICKNESS,OPENING in mm.")] = "hsr",
+    hand: Annotated[str | None, typer.Option("--hand", help="Finger clearance: hsr, none, or WIDTH,THICKNESS,OPENING in mm (default: the --robot's hand, else hsr).", show_default=False)] = None,
+    robot: Annotated[str | None, typer.Option("--robot", help="Robot profile: a shipped name (hsr) or a YAML file with the hand and the placement error (docs/safety.md).", show_default=False)] = None,
+    placement_sigma_mm: Annotated[float | None, typer.Option("--placement-sigma-mm", help="The robot's placement error, 1-sigma per axis, mm (default: the --robot's, else 0 = plan without error).", show_default=False)] = None,
+    placement_yaw_sigma_deg: Annotated[float | None, typer.Option("--placement-yaw-sigma-deg", help="The robot's yaw error, 1-sigma, degrees (default: the --robot's, else 0).", show_default=False)] = None,
+    max_risk: Annotated[float, typer.Option("--max-risk", help="With a placement error: the plan's P(some collision or overhang) must stay at most this.")] = 0.05,
+    risk_trials: Annotated[int, typer.Option("--risk-trials", help="Monte-Carlo trials of the plan's stated risk.")] = DEFAULT_TRIALS,
     time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
     wall_cap: Annotated[float | None, typer.Option("--wall-cap", help="Wall-clock safety cap of the search, s (default 3 x budget + 2). The search stops on its work budget, so the plan depends only on the inputs and --seed unless this cap stops it first (recorded as stopped_by: clock); inf = no cap.", show_default=False)] = None,
@@ -103,30 +159,35 @@ def pack(
         requested += read_objects_file(objects_file)
     if not requested:
         raise BadInput("no objects to plan", "name objects as arguments or pass --objects-file")
-    length, width = parse_tray_size(tray)
-    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=parse_hand(hand),
+    the_hand, error = resolve_robot(robot, hand, placement_sigma_mm, placement_yaw_sigma_deg)
+    risk = RiskSettings(error, max_risk, risk_trials)
+    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=the_hand,  # type: ignore[arg-type]
                             search_res_mm=search_resolution)
-    t = Tray(length, width, resolution, margin_mm)
+    t = resolve_tray(tray, resolution, margin_mm, tray_mask, occupied)
     if search_resolution is not None:
         if engine == "sparrow":
             raise BadInput("--search-resolution is the native engine's search grid", "drop it, or use --engine native")
         search_factor(search_resolution, t.mm_per_px)
-    if tray_mask is not None or occupied is not None:
-        t = Tray(length, width, resolution, margin_mm,
-                 floor=load_grid_image(tray_mask, t.shape, "tray mask") if tray_mask else None,
-                 occupied=load_grid_image(occupied, t.shape, "occupied") if occupied else None)
+    risk_aware = error.declared and engine == "native" and strategy == "compact"
+    if risk_aware and (workers > 1 or search_resolution is not None):
+        raise BadInput("the risk-aware planner (a placement error declared) runs one search process on one grid",
+                       "drop --workers / --search-resolution, or plan without --placement-sigma-mm")
     for path, what in ((out, "--out"), (png, "--png")):
         if path is not None and not path.parent.exists():
             raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
     with MaskDB.open(db) as d:
         fps = d.footprints(requested)
-    if engine == "sparrow":
+    if risk_aware:
+        plan = plan_with_risk(fps, t, settings, risk, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap)
+    elif engine == "sparrow":
         from traypack.pack.sparrow import plan_sparrow
 
         plan = plan_sparrow(fps, t, settings, time_budget_s=time_budget if time_budget > 0 else 5.0, seed=seed)
     else:
         plan = optimise_portfolio(fps, t, settings, time_budget_s=time_budget, seed=seed, workers=workers,
                                   wall_cap_s=wall_cap)
+    if error.declared and "risk" not in plan.metrics:
+        plan.metrics["risk"] = plan_risk(plan, fps, t, error, risk_trials, seed).to_json()
     text = dumps_plan(plan)
     image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
     write_atomic(out, text)
@@ -134,4 +195,14 @@ def pack(
         write_png(str(png), image)
     print_plan_summary(plan)
     typer.echo(f"wrote {out}" + (f" and {png}" if png else ""))
-    raise typer.Exit(0 if plan.metrics["placed"] == plan.metrics["requested"] else 1)
+    r = plan.metrics.get("risk")
+    over = r is not None and r["p_either"] > max_risk
+    if over:
+        worst = sorted(r["objects"], key=lambda o: -o["p_either"])[:3]
+        typer.echo(f"warning: no plan of all objects meets --max-risk {max_risk:g}: this plan's P(either) is "
+                   f"{100 * r['p_either']:.1f}% (95% bound {100 * r['p_either_upper95']:.1f}%); most at risk: "
+                   + ", ".join(f"{o['name']} {100 * o['p_either']:.1f}%" for o in worst), err=True)
+    left = plan.settings.get("risk_left_out")
+    if left:
+        typer.echo(f"warning: left out to stay within --max-risk {max_risk:g}: {left}", err=True)
+    raise typer.Exit(0 if plan.metrics["placed"] == plan.metrics["requested"] and not over else 1)

@@ -83,7 +83,7 @@ def report(
     rotations: Annotated[int, typer.Option("--rotations", help="With --compare: yaws to try.")] = 24,
     actual: Annotated[list[Path] | None, typer.Option("--actual", help="Photo of the tray after placing, marker visible (experiment II); repeat once per plan for several sets.", show_default=False)] = None,
     camera: Annotated[Path | None, typer.Option("--camera", help="Intrinsics of the photo's camera (OpenCV or ROS YAML).", show_default=False)] = None,
-    tray: Annotated[Path | None, typer.Option("--tray", help="Tray calibration YAML (markers), as for localize.", show_default=False)] = None,
+    tray: Annotated[Path | None, typer.Option("--tray", help="Tray calibration YAML (markers), as for localize; every plan must have been made for it.", show_default=False)] = None,
     object_plane: Annotated[str, typer.Option("--object-plane", help="Measure centroids on the floor, or move them to each object's top / mid height (tall objects, oblique camera).")] = "floor",
     res_mm: Annotated[float, typer.Option("--res-mm", help="Rectification resolution, mm per pixel.")] = 0.5,
     shift_sigma_mm: Annotated[float | None, typer.Option("--shift-sigma-mm", help="Monte-Carlo placement error: std dev along x and y, mm.", show_default=False)] = None,
@@ -144,6 +144,15 @@ def report(
     if photos_in:
         intr, calib = _photo_inputs(camera, tray, "--actual")
         photos = [read_photo(p) for p in photos_in]
+    elif tray is not None:
+        from traypack.frames.calibration import read_tray_calibration
+
+        calib = read_tray_calibration(tray)
+    if calib is not None:
+        from traypack.frames.localize import check_plan_matches
+
+        for label, p in plans:
+            check_plan_matches(p, calib)
     poses_doc = None
     if poses is not None:
         fix = "pass a poses.json written by `traypack localize`"

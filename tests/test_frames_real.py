@@ -124,7 +124,11 @@ def test_localize_cli_on_the_real_photo(tmp_path: Path) -> None:
     tray = tmp_path / "tray.yml"
     tray.write_text(yaml.safe_dump({"tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250",
                                     "marker_size_mm": 50, "markers": [{"id": 40, "position_mm": [0, 0, 0]}]}))
-    write_plan(sample_plan(), tmp_path / "plan.json")
+    from traypack.frames.calibration import read_tray_calibration
+
+    plan = sample_plan()  # the marker lies on the floor corner: the plan must be one made for this calibration
+    plan.tray["calibration_sha256"] = read_tray_calibration(tray).sha256()
+    write_plan(plan, tmp_path / "plan.json")
     out, overlay = tmp_path / "poses.json", tmp_path / "overlay.png"
     r = CliRunner().invoke(app, ["localize", "--image", str(ARUCO / "singlemarkersoriginal.jpg"),
                                  "--camera", str(ARUCO / "tutorial_camera_params.yml"), "--tray", str(tray),

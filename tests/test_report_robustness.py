@@ -29,7 +29,7 @@ def test_sigma_zero_gives_zero_for_a_valid_plan(plan_fps) -> None:  # type: igno
     assert check_plan(plan, fps, Tray()).ok
     r = perturb(plan, fps, 0.0, trials=50)
     assert r.p_collision == 0.0 and r.p_overhang == 0.0 and r.p_fail == 0.0
-    assert all(o.p_any == 0.0 for o in r.objects)
+    assert all(o.p_either == 0.0 for o in r.objects)
     assert r.yaw_sigma_deg == 0.0
 
 

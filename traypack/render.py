@@ -43,6 +43,24 @@ def render_plan(plan: Plan, footprints: Mapping[str, Footprint], px_per_mm: floa
     step = int(round(50 * px_per_mm))
     floor[:, ::step] = (222, 217, 205)
     floor[::step, :] = (222, 217, 205)
+    # keep-out floor (the tray's markers with their quiet zones): hatched grey, labelled
+    for k in t.get("keepouts") or []:
+        poly = np.array(k.get("polygon_mm") or [], dtype=np.float64)
+        if poly.ndim != 2 or len(poly) < 3:
+            continue
+        pts = np.stack([poly[:, 0] * px_per_mm, (tray.width_mm - poly[:, 1]) * px_per_mm], axis=1)
+        pts_i = np.round(pts).astype(np.int32)
+        shade = floor.copy()
+        cv2.fillPoly(shade, [pts_i], (200, 200, 200))
+        hatch = np.zeros(floor.shape[:2], np.uint8)
+        cv2.fillPoly(hatch, [pts_i], 255)
+        ys, xs = np.nonzero(hatch)
+        stripe = ((xs + ys) // 6) % 2 == 0
+        shade[ys[stripe], xs[stripe]] = (170, 170, 170)
+        floor[:] = shade
+        cv2.polylines(floor, [pts_i], True, (90, 90, 90), 1, cv2.LINE_AA)
+        c = pts.mean(axis=0)
+        _text(floor, str(k.get("label", "keep-out")), (int(c[0]) - 30, int(c[1]) + 4), 0.4, (40, 40, 40))
     margin = float(t.get("margin_mm") or 0.0)
     if margin > 0:
         m = int(round(margin * px_per_mm))

@@ -6,20 +6,28 @@ Format (lengths in millimetres, angles in degrees; marker poses in the tray fram
     tray: {length_mm: 370, width_mm: 290}
     dictionary: DICT_6X6_250         # or a dictionary YAML path, relative to this file
     marker_size_mm: 100              # black square side, default for every marker
+    quiet_zone_mm: 10                # optional: white border kept free around every marker (default 10)
     markers:
       - id: 0
         position_mm: [185, -70, 0]   # marker centre in the tray frame
         yaw_deg: 0                   # about the tray's z; or rpy_deg: [r, p, y]; or quaternion_xyzw
         size_mm: 100                 # optional, overrides marker_size_mm
+        quiet_zone_mm: 12            # optional, overrides quiet_zone_mm
     corner_refinement: apriltag      # optional: none | subpix | contour | apriltag
     max_reprojection_px: 2.0         # optional refusal threshold
 
 Marker frame (OpenCV's): origin at the marker centre, x towards the right edge of the printed marker, y towards
 its top edge, z out of the printed face. A marker lying flat on the tray with yaw 0 has its top edge towards +y.
+
+A marker whose square, grown by its quiet zone, meets the tray floor is floor no object may cover
+(:meth:`TrayCalibration.keepouts`): `pack --tray tray.yml` plans around it, so the robot never buries its own
+reference. :meth:`TrayCalibration.sha256` identifies the calibration's geometry; plans record it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +43,10 @@ from traypack.frames.transforms import apply_T, make_T
 
 SCHEMA = "traypack.tray/1"
 REFINEMENTS = ("none", "subpix", "contour", "apriltag")
+#: default white border kept free around each marker (mm): the margin `traypack marker` prints
+DEFAULT_QUIET_ZONE_MM = 10.0
+#: a marker within this distance of the floor plane (mm) lies on the floor
+FLOOR_PLANE_TOLERANCE_MM = 5.0
 
 
 @dataclass(frozen=True)
@@ -44,6 +56,7 @@ class MarkerSpec:
     id: int
     size_mm: float
     T_tray_marker: np.ndarray
+    quiet_zone_mm: float = DEFAULT_QUIET_ZONE_MM
 
     def corners_marker(self) -> np.ndarray:
         """Corners (4, 3) float64 metres in the marker frame, in ArUco's order TL, TR, BR, BL (IPPE_SQUARE)."""
@@ -53,6 +66,12 @@ class MarkerSpec:
     def corners_tray(self) -> np.ndarray:
         """The same corners (4, 3) float64 in metres in the tray frame."""
         return apply_T(self.T_tray_marker, self.corners_marker())
+
+    def keepout_corners_tray(self) -> np.ndarray:
+        """Corners (4, 3) float64 metres in the tray frame of the square grown by the quiet zone."""
+        h = (self.size_mm / 2 + self.quiet_zone_mm) / 1000.0
+        sq = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+        return apply_T(self.T_tray_marker, sq)
 
 
 @dataclass
@@ -86,6 +105,42 @@ class TrayCalibration:
         L, W = self.length_mm / 1000.0, self.width_mm / 1000.0
         return np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], float)
 
+    def keepouts(self) -> list[Any]:
+        """The floor the markers take: for every marker within ``FLOOR_PLANE_TOLERANCE_MM`` of the floor plane
+        whose square grown by its quiet zone meets the floor rectangle, that grown square projected onto the
+        floor, as a :class:`traypack.keepout.KeepOut` (tray frame, mm)."""
+        from traypack.keepout import KeepOut
+
+        out = []
+        for m in self.markers:
+            c = m.keepout_corners_tray() * 1000.0
+            if np.abs(c[:, 2]).min() > FLOOR_PLANE_TOLERANCE_MM:
+                continue
+            xy = c[:, :2]
+            if xy[:, 0].max() <= 0 or xy[:, 0].min() >= self.length_mm or xy[:, 1].max() <= 0 or \
+                    xy[:, 1].min() >= self.width_mm:
+                continue
+            if not _meets_rect(xy, self.length_mm, self.width_mm):
+                continue
+            out.append(KeepOut(f"marker {m.id}", xy))
+        return out
+
+    def sha256(self) -> str:
+        """sha256 (hex) of the calibration's geometry: tray size, dictionary (a dictionary file by its content),
+        every marker's id, size, pose and quiet zone. Detection settings (corner refinement, reprojection
+        threshold) and the file's formatting do not change it."""
+        dict_id: Any = self.dictionary_spec
+        if self.base_dir is not None:
+            p = Path(self.dictionary_spec)
+            p = p if p.is_absolute() else self.base_dir / p
+            if p.is_file():
+                dict_id = {"file_sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+        doc = {"schema": SCHEMA, "tray_mm": [round(self.length_mm, 6), round(self.width_mm, 6)], "dictionary": dict_id,
+               "markers": [{"id": m.id, "size_mm": round(m.size_mm, 6), "quiet_zone_mm": round(m.quiet_zone_mm, 6),
+                            "T_tray_marker": [round(float(v), 9) + 0.0 for v in m.T_tray_marker[:3, :].ravel()]}
+                           for m in sorted(self.markers, key=lambda m: m.id)]}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
     def coplanar(self) -> bool:
         """True when every marker lies in the tray plane z = 0 facing up (a flat sheet)."""
         return all(abs(m.T_tray_marker[2, 3]) < 1e-6 and m.T_tray_marker[2, 2] > 1 - 1e-9 for m in self.markers)
@@ -101,6 +156,7 @@ class TrayCalibration:
             else:
                 d["quaternion_xyzw"] = [round(float(v), 12) for v in R.as_quat()]
             d["size_mm"] = m.size_mm
+            d["quiet_zone_mm"] = m.quiet_zone_mm
             ms.append(d)
         doc = {"schema": SCHEMA, "tray": {"length_mm": self.length_mm, "width_mm": self.width_mm},
                "dictionary": self.dictionary_spec, "markers": ms, "corner_refinement": self.corner_refinement,
@@ -155,6 +211,9 @@ def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir:
         raise BadInput(f"{src} names no dictionary", "add e.g. dictionary: DICT_6X6_250")
     dict_spec = str(doc["dictionary"])
     default_size = doc.get("marker_size_mm")
+    default_quiet = _num(doc.get("quiet_zone_mm", DEFAULT_QUIET_ZONE_MM), "quiet_zone_mm", src)
+    if not 0 <= default_quiet <= 1000:
+        raise BadInput(f"{src}: quiet_zone_mm must be 0..1000 mm", "give the white border around the markers in mm")
     raw = doc.get("markers")
     if not isinstance(raw, list) or not raw:
         raise BadInput(f"{src} lists no markers", "add markers: [{id, position_mm, yaw_deg}]")
@@ -174,14 +233,34 @@ def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir:
         if size_f <= 0:
             raise BadInput(f"{src}: marker {mid} size must be positive", "give the black square's side in mm")
         pos = np.array(_vec(m.get("position_mm", [0, 0, 0]), 3, "position_mm", src)) / 1000.0
-        markers.append(MarkerSpec(mid, size_f, make_T(_marker_rotation(m, src), pos)))
+        quiet = _num(m.get("quiet_zone_mm", default_quiet), "quiet_zone_mm", src)
+        if not 0 <= quiet <= 1000:
+            raise BadInput(f"{src}: marker {mid} quiet_zone_mm must be 0..1000 mm", "give the white border in mm")
+        markers.append(MarkerSpec(mid, size_f, make_T(_marker_rotation(m, src), pos), quiet))
     ref = str(doc.get("corner_refinement", "apriltag")).lower()
     if ref not in REFINEMENTS:
         raise BadInput(f"{src}: corner_refinement {ref!r} is unknown", f"use one of {', '.join(REFINEMENTS)}")
     thr = _num(doc.get("max_reprojection_px", 2.0), "max_reprojection_px", src)
-    known = {"schema", "tray", "dictionary", "marker_size_mm", "markers", "corner_refinement", "max_reprojection_px"}
+    known = {"schema", "tray", "dictionary", "marker_size_mm", "quiet_zone_mm", "markers", "corner_refinement",
+             "max_reprojection_px"}
     return TrayCalibration(L, W, dict_spec, markers, ref, thr, source, base_dir,
                            {k: v for k, v in doc.items() if k not in known})
+
+
+def _meets_rect(xy: np.ndarray, length: float, width: float) -> bool:
+    """Whether the convex quad ``xy`` (4, 2) mm meets the rectangle [0, length] x [0, width] with some area
+    (separating axes: the rectangle's two and the quad's edge normals)."""
+    rect = np.array([[0.0, 0.0], [length, 0.0], [length, width], [0.0, width]])
+    axes = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+    for i in range(4):
+        e = xy[(i + 1) % 4] - xy[i]
+        if np.hypot(*e) > 1e-12:
+            axes.append(np.array([-e[1], e[0]]) / np.hypot(*e))
+    for a in axes:
+        p, q = xy @ a, rect @ a
+        if p.max() <= q.min() + 1e-9 or q.max() <= p.min() + 1e-9:
+            return False
+    return True
 
 
 def read_tray_calibration(path: str | Path) -> TrayCalibration:

@@ -133,7 +133,9 @@ class Localization:
 
 
 def check_plan_matches(plan: Plan, calib: TrayCalibration) -> None:
-    """Refuse a plan whose tray size differs from the tray calibration's (more than 0.5 mm)."""
+    """Refuse a plan that was not made for this tray calibration: another tray size (more than 0.5 mm), another
+    calibration (the plan's ``tray.calibration_sha256``), or, for a plan made without a calibration, a tray whose
+    markers lie on the floor (the plan never kept them free)."""
     try:
         L, W = float(plan.tray["length_mm"]), float(plan.tray["width_mm"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -141,6 +143,20 @@ def check_plan_matches(plan: Plan, calib: TrayCalibration) -> None:
     if abs(L - calib.length_mm) > SIZE_TOLERANCE_MM or abs(W - calib.width_mm) > SIZE_TOLERANCE_MM:
         raise BadInput(f"the plan is for a {L:g} x {W:g} mm tray but the tray calibration {calib.source} is for "
                        f"{calib.length_mm:g} x {calib.width_mm:g} mm", "plan for this tray or pass its calibration")
+    made_for = plan.tray.get("calibration_sha256")
+    src = calib.source or "the tray calibration"
+    if made_for is not None:
+        sha = calib.sha256()
+        if str(made_for) != sha:
+            raise BadInput(f"the plan was made for tray calibration {str(made_for)[:12]} but {src} is {sha[:12]} "
+                           "(other markers, sizes, poses or quiet zones)",
+                           f"re-plan with `traypack pack --tray {src}`, or pass the calibration the plan was made for")
+        return
+    on_floor = calib.keepouts()
+    if on_floor:
+        labels = ", ".join(k.label for k in on_floor)
+        raise BadInput(f"the plan was made without a tray calibration but {src} has {labels} on the floor, which "
+                       "the plan may cover", f"re-plan with `traypack pack --tray {src}` so the markers stay free")
 
 
 def localize(images: list[tuple[str, np.ndarray]], intr: CameraIntrinsics, calib: TrayCalibration, plan: Plan,

@@ -77,7 +77,7 @@ def coarse_tray(tray: Tray, k: int) -> Tray:
         sub = np.asarray(g, dtype=bool)[: rows * k, : cols * k].reshape(rows, k, cols, k)
         return sub.all(axis=(1, 3)) if how == "all" else sub.any(axis=(1, 3))
 
-    return Tray(tray.length_mm, tray.width_mm, res, tray.margin_mm, floor=pool(tray.floor, "all"),
+    return Tray(tray.length_mm, tray.width_mm, res, tray.margin_mm, floor=pool(tray.floor_grid(), "all"),
                 occupied=pool(tray.occupied, "any"), fine_factor=k)
 
 

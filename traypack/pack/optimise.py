@@ -198,8 +198,9 @@ class _Search:
         crop_cols = min(cols, right - p + m_px) if complete else cols
         self.crop_cols = crop_cols
         if crop_cols < cols:
+            fgrid = tray.floor_grid()
             ctray = Tray(crop_cols * tray.mm_per_px, tray.width_mm, tray.mm_per_px, tray.margin_mm,
-                         floor=None if tray.floor is None else tray.floor[:, :crop_cols],
+                         floor=None if fgrid is None else fgrid[:, :crop_cols],
                          occupied=None if tray.occupied is None else tray.occupied[:, :crop_cols],
                          fine_factor=tray.fine_factor)
         else:

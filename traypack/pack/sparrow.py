@@ -89,9 +89,9 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     settings = settings or PackSettings()
     if not footprints:
         raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
-    if tray.floor is not None or tray.occupied is not None:
-        raise BadInput("--engine sparrow cannot model a tray mask or a pre-occupied tray",
-                       "use --engine native for --tray-mask/--occupied")
+    if not tray.walls_are_box or tray.occupied is not None:
+        raise BadInput("--engine sparrow cannot model a tray mask, marker keep-outs or a pre-occupied tray",
+                       "use --engine native for --tray-mask/--occupied or a tray calibration with markers on the floor")
     t0 = time.perf_counter()
     m = tray.margin_mm
     strip_w = tray.width_mm - 2 * m

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
 
 from traypack.errors import BadInput
+from traypack.keepout import KeepOut, keepout_cells
 
 
 def parse_tray_size(text: str) -> tuple[float, float]:
@@ -46,6 +48,17 @@ def load_grid_image(path: str | Path, shape: tuple[int, int], what: str) -> np.n
     return img > 0
 
 
+class CalibrationLike(Protocol):
+    """What a tray calibration offers the planner (:class:`traypack.frames.calibration.TrayCalibration`)."""
+
+    length_mm: float
+    width_mm: float
+
+    def keepouts(self) -> list[KeepOut]: ...
+
+    def sha256(self) -> str: ...
+
+
 @dataclass(frozen=True)
 class Tray:
     """A tray: inner floor size, raster resolution, wall margin and optional shape/occupancy images.
@@ -59,6 +72,10 @@ class Tray:
         occupied: optional bool grid (rows, cols), True where objects already stand.
         fine_factor: K > 1 marks a search grid over a tray grid K times finer (:func:`traypack.pack.fine.coarse_tray`):
             the planner's kernels are rasterised on the finer grid and pooled (``rasterise(..., pool=K)``).
+        keepouts: floor no object may cover (:mod:`traypack.keepout`), e.g. the tray's markers and their
+            quiet zones (:meth:`traypack.frames.calibration.TrayCalibration.keepouts`); plans record them.
+        calibration_sha256: the tray calibration the keep-outs come from
+            (:meth:`traypack.frames.calibration.TrayCalibration.sha256`), or None; plans record it.
     """
 
     length_mm: float = 370.0
@@ -68,6 +85,8 @@ class Tray:
     floor: np.ndarray | None = field(default=None, compare=False)
     occupied: np.ndarray | None = field(default=None, compare=False)
     fine_factor: int = 1
+    keepouts: tuple[KeepOut, ...] = field(default=(), compare=False)
+    calibration_sha256: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("length_mm", "width_mm", "mm_per_px"):
@@ -84,6 +103,9 @@ class Tray:
         if 2 * self.margin_mm >= min(self.length_mm, self.width_mm):
             raise BadInput(f"a {self.margin_mm} mm margin leaves no floor on a {self.length_mm:g}x{self.width_mm:g} tray",
                            "pass a smaller --margin-mm")
+        object.__setattr__(self, "keepouts", tuple(self.keepouts))
+        if not all(isinstance(k, KeepOut) for k in self.keepouts):
+            raise TypeError("Tray.keepouts must hold KeepOut values")
         for name in ("floor", "occupied"):
             g = getattr(self, name)
             if g is not None:
@@ -91,6 +113,13 @@ class Tray:
                 if g.shape != self.shape:
                     raise BadInput(f"tray {name} grid is {g.shape}, expected {self.shape}", "resize it to the tray grid")
                 object.__setattr__(self, name, g)
+
+    @classmethod
+    def from_calibration(cls, calib: CalibrationLike, mm_per_px: float = 1.0, margin_mm: float = 0.0,
+                         floor: np.ndarray | None = None, occupied: np.ndarray | None = None) -> Tray:
+        """The tray a calibration describes: its inner size, its markers on the floor as keep-outs, its sha256."""
+        return cls(calib.length_mm, calib.width_mm, mm_per_px, margin_mm, floor=floor, occupied=occupied,
+                   keepouts=tuple(calib.keepouts()), calibration_sha256=calib.sha256())
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -109,23 +138,66 @@ class Tray:
         u[m : rows - m, m : cols - m] = True
         if self.floor is not None:
             u &= self.floor
+        if self.keepouts:
+            u &= ~self.keepout_grid
         return u
+
+    @cached_property
+    def keepout_grid(self) -> np.ndarray:
+        """Bool grid (rows, cols): cells taken by the keep-outs (:func:`traypack.keepout.keepout_cells`)."""
+        return keepout_cells(self.keepouts, self.shape, self.mm_per_px, self.width_mm)
+
+    def floor_grid(self) -> np.ndarray | None:
+        """Bool grid (rows, cols) of the floor an object may stand on before the wall margin (the floor image
+        less the keep-outs), or None when it is the whole rectangle."""
+        if self.floor is None and not self.keepouts:
+            return None
+        g = self.floor.copy() if self.floor is not None else np.ones(self.shape, dtype=bool)
+        if self.keepouts:
+            g &= ~self.keepout_grid
+        return g
 
     @property
     def walls_are_box(self) -> bool:
-        """True when the usable region is a plain rectangle (no floor image)."""
-        return self.floor is None
+        """True when the usable region is a plain rectangle (no floor image, no keep-outs)."""
+        return self.floor is None and not self.keepouts
 
     def occupied_grid(self) -> np.ndarray:
         """Bool grid (rows, cols) of what already stands on the tray (all False without a pre-occupied image)."""
         return self.occupied.copy() if self.occupied is not None else np.zeros(self.shape, dtype=bool)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        """The plan's ``tray`` object; ``keepouts`` and ``calibration_sha256`` only when the tray has them."""
+        out: dict[str, Any] = {
             "length_mm": self.length_mm, "width_mm": self.width_mm, "mm_per_px": self.mm_per_px,
             "margin_mm": self.margin_mm, "has_floor_mask": self.floor is not None,
             "has_occupied_mask": self.occupied is not None,
-        } | ({"fine_factor": self.fine_factor} if self.fine_factor > 1 else {})
+        }
+        if self.fine_factor > 1:
+            out["fine_factor"] = self.fine_factor
+        if self.calibration_sha256 is not None:
+            out["calibration_sha256"] = self.calibration_sha256
+        if self.keepouts:
+            out["keepouts"] = [k.to_json() for k in self.keepouts]
+        return out
+
+    @classmethod
+    def from_json(cls, d: Any) -> Tray:
+        """The tray a plan was made on (size, resolution, margin, keep-outs, calibration). Floor and occupied
+        images are not stored in plans: a plan made with one is BadInput here."""
+        if not isinstance(d, dict):
+            raise BadInput("the plan's tray is not an object", "pass a plan.json written by `traypack pack`")
+        if d.get("has_floor_mask") or d.get("has_occupied_mask"):
+            raise BadInput("the plan was made with a tray floor or occupied mask, which plan.json does not store",
+                           "re-evaluate it with the library, passing the same Tray")
+        try:
+            keepouts = tuple(KeepOut.from_json(k) for k in d.get("keepouts") or [])
+            sha = d.get("calibration_sha256")
+            return cls(float(d["length_mm"]), float(d["width_mm"]), float(d.get("mm_per_px", 1.0)),
+                       float(d.get("margin_mm") or 0.0), keepouts=keepouts,
+                       calibration_sha256=None if sha is None else str(sha))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadInput("the plan's tray has no length_mm/width_mm", "pass a plan.json written by `traypack pack`") from exc
 
     # -- grid <-> tray frame ---------------------------------------------------------------------------------
     def grid_to_mm(self, col: np.ndarray | float, row: np.ndarray | float) -> tuple[Any, Any]:

@@ -25,7 +25,7 @@ stands there, far edge at the top). Then:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
@@ -134,6 +134,25 @@ def _dilate(m: np.ndarray, r: int) -> np.ndarray:
     return cv2.dilate(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))).astype(bool)
 
 
+def without_markers(seg: Segmentation, tray: Tray) -> Segmentation:
+    """``seg`` without the blobs that lie mostly (over half their pixels) on the tray's keep-outs: the tray's own
+    markers, which a photo shows as black and white squares on the floor, are not objects."""
+    if not tray.keepouts or not seg.blobs:
+        return seg
+    from traypack.keepout import keepout_cells
+
+    on = keepout_cells(tray.keepouts, seg.labels.shape, seg.res_mm, seg.width_mm)
+    labels = seg.labels.copy()
+    keep = []
+    for b in seg.blobs:
+        px = labels == b.index
+        if np.count_nonzero(px & on) * 2 > np.count_nonzero(px):
+            labels[px] = 0
+        else:
+            keep.append(b)
+    return replace(seg, labels=labels, blobs=keep)
+
+
 def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint], seg: Segmentation,
            tray: Tray | None = None, observed_margin_mm: float = 1.0,
            match_settings: MatchSettings | None = None) -> Replan:
@@ -146,6 +165,7 @@ def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint]
     if missing:
         raise BadInput(f"no footprint for {', '.join(missing)}", "pass --db with the DB the plan was made from")
     tray = tray or tray_from_plan(plan)
+    seg = without_markers(seg, tray)
     settings = settings_from_plan(plan)
     rows, cols = tray.shape
     occ = occupancy(seg, tray, observed_margin_mm)
@@ -221,8 +241,7 @@ def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint]
         was_of[len(to_plan) - 1] = None
     sub: Plan | None = None
     if to_plan:
-        t2 = Tray(tray.length_mm, tray.width_mm, tray.mm_per_px, tray.margin_mm, floor=tray.floor,
-                  occupied=occ | kept_cells | tray.occupied_grid())
+        t2 = replace(tray, occupied=occ | kept_cells | tray.occupied_grid())
         sub = plan_objects(to_plan, t2, settings)
     # assemble the new plan
     new: list[Placement] = []

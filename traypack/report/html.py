@@ -103,6 +103,16 @@ def plan_section(plan: Plan, picture: np.ndarray | None, name: str = "") -> str:
     for k in ("collisions", "falls", "slots", "on_tray", "kept", "replanned"):
         if k in m:
             rows.append((k.replace("_", " "), str(m[k])))
+    risk = m.get("risk")
+    if risk:
+        rows.append((f"risk at placement error {risk['sigma_mm']:g} mm / {risk['yaw_sigma_deg']:g}° (1-sigma)",
+                     f"P(collision) {100 * risk['p_collision']:.1f}%, P(overhang) {100 * risk['p_overhang']:.1f}%, "
+                     f"P(either) {100 * risk['p_either']:.1f}% (95% upper bound {100 * risk['p_either_upper95']:.1f}%, "
+                     f"{risk['trials']} trials)"))
+    keepouts = plan.tray.get("keepouts") or []
+    if keepouts or plan.tray.get("calibration_sha256"):
+        rows.append(("kept free (tray calibration " + str(plan.tray.get("calibration_sha256", ""))[:12] + ")",
+                     ", ".join(str(k.get("label")) for k in keepouts) or "no marker on the floor"))
     timing = ", ".join(f"{k} {v:g}{'' if k == 'feasibility_queries' else ' ms'}" for k, v in plan.timing_ms.items())
     rows.append(("timing", timing or "—"))
     st = plan.settings or {}
@@ -115,6 +125,7 @@ def plan_section(plan: Plan, picture: np.ndarray | None, name: str = "") -> str:
         out.append(img(picture, f"plan {name}"))
     out.append(table(("metric", "value"), rows, left=(0, 1)))
     pl_rows, bad = [], []
+    per = {o.get("step"): o for o in (risk or {}).get("objects", [])}
     for i, p in enumerate(sorted(plan.placements, key=lambda p: (p.step is None, p.step or 0, p.name))):
         status = p.extra.get("status") or ("placed" if p.placed else "not placed")
         why = p.reason or ""
@@ -122,10 +133,15 @@ def plan_section(plan: Plan, picture: np.ndarray | None, name: str = "") -> str:
             why = "; ".join(p.extra["why"]) + (f" — now: {p.reason}" if p.reason else "")
         if not p.placed:
             bad.append(i)
-        pl_rows.append(((p.step + 1) if p.step is not None else "", p.name, status, _f(p.x_mm), _f(p.y_mm), _f(p.yaw_deg),
-                        _f(p.height_mm, 0), why))
-    out.append(table(("step", "object", "status", "x mm", "y mm", "yaw °", "height mm", "reason"), pl_rows,
-                     left=(1, 2, 7), bad_rows=bad))
+        row = [(p.step + 1) if p.step is not None else "", p.name, status, _f(p.x_mm), _f(p.y_mm), _f(p.yaw_deg),
+               _f(p.height_mm, 0)]
+        if risk:
+            o = per.get(p.step) if p.placed else None
+            row += ["" if o is None else f"{100 * o['p_collision']:.1f}%", "" if o is None else f"{100 * o['p_overhang']:.1f}%"]
+        pl_rows.append((*row, why))
+    head = ("step", "object", "status", "x mm", "y mm", "yaw °", "height mm")
+    head += ("P(collision)", "P(overhang)") if risk else ()
+    out.append(table((*head, "reason"), pl_rows, left=(1, 2, len(head)), bad_rows=bad))
     return "\n".join(out)
 
 

@@ -1,28 +1,17 @@
-"""Robustness of a plan to placement error: Monte-Carlo perturbation, and the gap that makes it safe.
+"""Robustness of a plan to placement error (the report's view of :mod:`traypack.pack.risk`), and the uniform gap
+that makes it safe.
 
 The paper measured the robot's actual placements 1.65-2.83 cm (average Euclidean) away from the plan, and a
-plan failing because one object shifted. Here every placed object of a plan is perturbed independently, in
-each of ``trials`` trials, by a translation drawn from N(0, ``sigma_mm``²) along x and along y (so the mean
-Euclidean shift is sigma·sqrt(pi/2) ≈ 1.25·sigma) and a yaw error from N(0, ``yaw_sigma_deg``²) (default
-:data:`YAW_DEG_PER_MM` · sigma, so a 10 mm sigma comes with a 2 degree yaw error), and the
-perturbed layout is tested on the tray grid (the plan's resolution, cell-centre rasterisation as in
-:func:`traypack.pack.validate.footprint_cells`):
+plan failing because one object shifted. :func:`perturb` states a plan's risk under an error with the project's
+one risk model (:func:`traypack.pack.risk.plan_risk`: every placed object shifted by N(0, sigma²) per axis and
+turned by N(0, yaw sigma²), the perturbed layout tested as the plan checker tests plans); the report's default yaw
+error is :data:`YAW_DEG_PER_MM` degrees per mm of sigma.
 
-- *collision*: two footprints share a grid cell;
-- *overhang*: a footprint has a cell outside the usable floor (beyond the walls or the margin).
-
-Per object: the probability it is involved in a collision, that it overhangs, and either. For the plan: the
-probability that anything collides, that anything overhangs, and either ("failure"). Execution order is not
-simulated: all errors
-are drawn at once, which is what the robot sees at the end (a later object placed onto a shifted earlier one
-collides with it).
-
-:func:`safe_gap` re-plans the same objects with larger ``--gap-mm`` and returns the smallest gap (on a
-``step_mm`` grid, found by bisection assuming the probability falls as the gap grows) whose *collision*
-probability is at most ``target`` with 95% confidence (one-sided Wilson upper bound), and what that costs
-in used length and objects placed. The gap separates objects from each other, not from the walls: an object
-packed against a wall overhangs as soon as it is pushed outwards, whatever the gap; the lever for that is the
-wall margin (``--margin-mm``), and the overhang probability is reported beside the collision probability.
+:func:`safe_gap` is the uniform answer the risk-aware planner (:mod:`traypack.pack.safe`) is measured against: it
+re-plans the same objects with larger ``--gap-mm`` and returns the smallest gap (on a ``step_mm`` grid, found by
+bisection assuming the probability falls as the gap grows) whose *collision* probability is at most ``target``
+with 95% confidence, and what that costs in used length and objects placed. The gap separates objects from each
+other, not from the walls; the lever for overhangs is the wall margin (``--margin-mm``).
 """
 
 from __future__ import annotations
@@ -32,41 +21,24 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.hand import Hand
+from traypack.pack.risk import PlacementError, Risk, plan_risk, wilson_upper
 from traypack.pack.tray import Tray
 from traypack.plan import Plan
 
-Z95 = 1.6448536269514722  # one-sided 95%
-YAW_DEG_PER_MM = 0.2  # default yaw error per mm of translation error (sigma)
+YAW_DEG_PER_MM = 0.2  # the report's default yaw error per mm of translation error (sigma)
 
-
-def wilson_upper(k: int, n: int, z: float = Z95) -> float:
-    """One-sided Wilson score upper bound of a binomial proportion k/n (1.0 when n == 0)."""
-    if n <= 0:
-        return 1.0
-    p = k / n
-    z2 = z * z
-    centre = p + z2 / (2 * n)
-    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return float(min(1.0, (centre + half) / (1 + z2 / n)))
+__all__ = ["GapSearch", "GapTry", "Robustness", "perturb", "safe_gap", "settings_from_plan", "tray_from_plan",
+           "wilson_upper"]
 
 
 def tray_from_plan(plan: Plan) -> Tray:
-    """The plan's tray (size, resolution, margin). Floor/occupied images are not stored in plans: BadInput."""
-    t = plan.tray
-    if t.get("has_floor_mask") or t.get("has_occupied_mask"):
-        raise BadInput("the plan was made with a tray floor or occupied mask, which plan.json does not store",
-                       "re-evaluate it with the library, passing the same Tray")
-    try:
-        return Tray(float(t["length_mm"]), float(t["width_mm"]), float(t.get("mm_per_px", 1.0)),
-                    float(t.get("margin_mm") or 0.0))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BadInput("the plan's tray has no length_mm/width_mm", "pass a plan.json written by `traypack pack`") from exc
+    """The plan's tray (:meth:`traypack.pack.tray.Tray.from_json`)."""
+    return Tray.from_json(plan.tray)
 
 
 def settings_from_plan(plan: Plan, gap_mm: float | None = None) -> Any:
@@ -82,155 +54,63 @@ def settings_from_plan(plan: Plan, gap_mm: float | None = None) -> Any:
                         rotations=int(s.get("rotations", 24)), hand=hand)
 
 
-class _Raster:
-    """Fast cell-centre rasteriser of one footprint onto a padded tray grid (cv2.warpAffine, nearest)."""
-
-    def __init__(self, fp: Footprint, res: float, width_mm: float, pad: int) -> None:
-        self.f = max(1, int(np.ceil(res / fp.mm_per_px - 1e-9)))
-        self.mask = fp.mask.astype(np.uint8)
-        self.cu, self.cv = fp.centroid_px
-        self.s = fp.mm_per_px
-        h, w = fp.shape_px
-        self.reach = 0.5 * np.hypot(h, w) * fp.mm_per_px + 2 * res
-        self.res = res
-        self.width_mm = width_mm
-        self.pad = pad
-
-    def cells(self, x: float, y: float, yaw_deg: float) -> tuple[int, int, np.ndarray]:
-        """(row0, col0, bool block) in padded grid coordinates of the footprint at (x, y, yaw)."""
-        r, f, P = self.res, self.f, self.pad
-        c0 = int(np.floor((x - self.reach) / r)) + P
-        r0 = int(np.floor((self.width_mm - y - self.reach) / r)) + P
-        n = int(np.ceil(2 * self.reach / r)) + 2
-        rs = r / f
-        a = np.deg2rad(yaw_deg)
-        c, sn = np.cos(a), np.sin(a)
-        k = rs / self.s
-        # sub-cell (j, i) of the block: centre X = (c0 - P) r + (j + 0.5) rs, Y = W - ((r0 - P) r + (i + 0.5) rs)
-        X0 = (c0 - P) * r + 0.5 * rs - x
-        Y0 = self.width_mm - (r0 - P) * r - 0.5 * rs - y
-        M = np.array([
-            [c * k, -sn * k, self.cu - 0.5 + (c * X0 + sn * Y0) / self.s],
-            [sn * k, c * k, self.cv - 0.5 + (sn * X0 - c * Y0) / self.s],
-        ])
-        out = cv2.warpAffine(self.mask, M, (n * f, n * f), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        b = out.astype(bool)
-        if f > 1:
-            b = b.reshape(n, f, n, f).any(axis=(1, 3))
-        return r0, c0, b
-
-
-@dataclass
-class ObjectRisk:
-    """Per object: probabilities over the trials (0..1)."""
-
-    name: str
-    step: int | None
-    p_collision: float
-    p_overhang: float
-    p_any: float
-
-    def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "step": self.step, "p_collision": round(self.p_collision, 4),
-                "p_overhang": round(self.p_overhang, 4), "p_any": round(self.p_any, 4)}
-
-
 @dataclass
 class Robustness:
-    """Result of :func:`perturb`: per-object and plan probabilities at one sigma."""
+    """A plan's :class:`traypack.pack.risk.Risk` at one error, as the report shows it (and the gap search)."""
 
-    sigma_mm: float
-    yaw_sigma_deg: float
-    trials: int
-    seed: int
-    objects: list[ObjectRisk]
-    p_collision: float
-    p_overhang: float
-    p_fail: float
-    fail_count: int
-    upper95: float
-    elapsed_ms: float = 0.0
+    risk: Risk
     gap: GapSearch | None = None
 
+    @property
+    def p_collision(self) -> float:
+        return self.risk.p_collision
+
+    @property
+    def p_overhang(self) -> float:
+        return self.risk.p_overhang
+
+    @property
+    def p_fail(self) -> float:
+        return self.risk.p_either
+
+    @property
+    def objects(self) -> list[Any]:
+        """Per placed object (:class:`traypack.pack.risk.ObjectRisk`)."""
+        return self.risk.objects
+
+    @property
+    def yaw_sigma_deg(self) -> float:
+        return self.risk.yaw_sigma_deg
+
     def to_json(self) -> dict[str, Any]:
-        return {"schema": "traypack.robustness/1", "sigma_mm": self.sigma_mm,
-                "mean_shift_mm": round(self.sigma_mm * np.sqrt(np.pi / 2), 3), "yaw_sigma_deg": self.yaw_sigma_deg,
-                "trials": self.trials, "seed": self.seed, "p_collision": round(self.p_collision, 4),
-                "p_overhang": round(self.p_overhang, 4), "p_fail": round(self.p_fail, 4),
-                "p_fail_upper95": round(self.upper95, 4), "objects": [o.to_json() for o in self.objects],
-                "elapsed_ms": round(self.elapsed_ms, 1), "gap_search": self.gap.to_json() if self.gap else None}
+        r = self.risk
+        return {"schema": "traypack.robustness/1", "sigma_mm": r.sigma_mm,
+                "mean_shift_mm": round(r.sigma_mm * np.sqrt(np.pi / 2), 3), "yaw_sigma_deg": r.yaw_sigma_deg,
+                "trials": r.trials, "seed": r.seed, "p_collision": round(r.p_collision, 4),
+                "p_overhang": round(r.p_overhang, 4), "p_fail": round(r.p_either, 4),
+                "p_fail_upper95": round(r.p_either_upper95, 4),
+                "objects": [{**o.to_json(), "p_any": round(o.p_either, 4)} for o in r.objects],
+                "elapsed_ms": round(r.elapsed_ms, 1), "gap_search": self.gap.to_json() if self.gap else None}
 
 
 def perturb(plan: Plan, footprints: Mapping[str, Footprint], sigma_mm: float, trials: int = 500,
             yaw_sigma_deg: float | None = None, seed: int = 0, tray: Tray | None = None) -> Robustness:
-    """Monte-Carlo robustness of ``plan`` (see the module docstring). ``footprints`` by name.
-
-    Trials use common random numbers: the same ``seed`` gives the same draws for every plan with the same
-    number of placed objects, so plans (and gaps) compare fairly.
-    """
-    if not (np.isfinite(sigma_mm) and sigma_mm >= 0):
-        raise BadInput(f"--shift-sigma-mm must be >= 0, got {sigma_mm}", "pass the placement error, e.g. 10")
+    """The risk of ``plan`` at ``sigma_mm`` (and ``yaw_sigma_deg``, default :data:`YAW_DEG_PER_MM` per mm of
+    sigma) with ``trials`` trials of seed ``seed`` (common random numbers: the same draws for every plan of as many
+    placed objects); ``footprints`` by name."""
+    if not (np.isfinite(sigma_mm) and 0 <= sigma_mm <= 1000):
+        raise BadInput(f"--shift-sigma-mm must be 0..1000 mm, got {sigma_mm}", "pass the placement error, e.g. 10")
     if yaw_sigma_deg is None:
-        yaw_sigma_deg = YAW_DEG_PER_MM * float(sigma_mm) if np.isfinite(sigma_mm) else 0.0
-    if not (np.isfinite(yaw_sigma_deg) and yaw_sigma_deg >= 0):
-        raise BadInput(f"yaw sigma must be >= 0 degrees, got {yaw_sigma_deg}", "pass e.g. 2")
-    if trials < 1:
-        raise BadInput(f"--trials must be at least 1, got {trials}", "pass e.g. --trials 500")
+        yaw_sigma_deg = min(1000.0, YAW_DEG_PER_MM * float(sigma_mm))
+    if not (np.isfinite(yaw_sigma_deg) and 0 <= yaw_sigma_deg <= 1000):
+        raise BadInput(f"yaw sigma must be 0..1000 degrees, got {yaw_sigma_deg}", "pass e.g. 2")
+    if not (isinstance(trials, int) and 1 <= trials <= 1_000_000):
+        raise BadInput(f"--trials must be 1..1000000, got {trials}", "pass e.g. --trials 500")
     t0 = time.perf_counter()
     tray = tray or tray_from_plan(plan)
-    placed = plan.placed
-    missing = sorted({p.name for p in placed if p.name not in footprints})
-    if missing:
-        raise BadInput(f"no footprint for {', '.join(missing)}", "pass --db with the DB the plan was made from")
-    res = tray.mm_per_px
-    rasters = [_Raster(footprints[p.name], res, tray.width_mm, 0) for p in placed]
-    pad = int(np.ceil(max((r.reach for r in rasters), default=0) / res + 3 * sigma_mm / res)) + 4
-    for r in rasters:
-        r.pad = pad
-    rows, cols = tray.shape
-    usable = np.zeros((rows + 2 * pad, cols + 2 * pad), bool)
-    usable[pad : pad + rows, pad : pad + cols] = tray.usable()
-    n = len(placed)
-    rng = np.random.default_rng(seed)
-    dxy = rng.normal(0.0, 1.0, (trials, n, 2)) * sigma_mm
-    dyaw = rng.normal(0.0, 1.0, (trials, n)) * yaw_sigma_deg
-    coll = np.zeros((trials, n), bool)
-    over = np.zeros((trials, n), bool)
-    H, W = usable.shape
-    count = np.zeros((H, W), np.int16)
-    owner = np.full((H, W), -1, np.int32)
-    for t in range(trials):
-        count[:] = 0
-        owner[:] = -1
-        for i, (p, r) in enumerate(zip(placed, rasters, strict=True)):
-            r0, c0, b = r.cells(float(p.x_mm) + dxy[t, i, 0], float(p.y_mm) + dxy[t, i, 1],  # type: ignore[arg-type]
-                                float(p.yaw_deg) + dyaw[t, i])  # type: ignore[arg-type]
-            h, w = b.shape
-            rr0, cc0 = max(r0, 0), max(c0, 0)
-            rr1, cc1 = min(r0 + h, H), min(c0 + w, W)
-            blk = b[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0]
-            if blk.sum() < b.sum():
-                over[t, i] = True  # beyond the padded grid: certainly off the tray
-            cnt = count[rr0:rr1, cc0:cc1]
-            if (blk & ~usable[rr0:rr1, cc0:cc1]).any():
-                over[t, i] = True
-            hit = blk & (cnt > 0)
-            if hit.any():
-                coll[t, i] = True
-                for j in np.unique(owner[rr0:rr1, cc0:cc1][hit]):
-                    coll[t, int(j)] = True
-            cnt += blk
-            owner[rr0:rr1, cc0:cc1][blk] = i
-    anyo = coll | over
-    fail = anyo.any(axis=1)
-    objs = [ObjectRisk(p.name, p.step, float(coll[:, i].mean()), float(over[:, i].mean()), float(anyo[:, i].mean()))
-            for i, p in enumerate(placed)]
-    k = int(fail.sum())
-    return Robustness(float(sigma_mm), float(yaw_sigma_deg), int(trials), int(seed), objs,
-                      float(coll.any(axis=1).mean()) if n else 0.0, float(over.any(axis=1).mean()) if n else 0.0,
-                      float(fail.mean()) if n else 0.0, k, wilson_upper(k, trials),
-                      (time.perf_counter() - t0) * 1000)
+    r = plan_risk(plan, footprints, tray, PlacementError(float(sigma_mm), float(yaw_sigma_deg)), trials, seed)
+    r.elapsed_ms = (time.perf_counter() - t0) * 1000
+    return Robustness(r)
 
 
 @dataclass
