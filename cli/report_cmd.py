@@ -55,11 +55,9 @@ def _footprints(db: Path | None, names: list[str], required: bool, why: str) -> 
 
 
 def _check_sha(plan: Plan, fps: dict[str, Footprint], what: str) -> None:
-    for p in plan.placements:
-        fp = fps.get(p.name)
-        if fp is not None and p.mask_sha256 and fp.mask_sha256() != p.mask_sha256:
-            raise BadInput(f"{what}: the DB's mask of {p.name} is not the one the plan was made with (sha256 differs)",
-                           "pass the --db the plan was made from")
+    from traypack.plan import check_plan_masks
+
+    check_plan_masks(plan, fps, what)
 
 
 def _photo_inputs(camera: Path | None, tray: Path | None, opt: str):  # type: ignore[no-untyped-def]
@@ -228,13 +226,9 @@ def replan(
     Exit 0: all placed; 1: some unplaced; 2: bad input."""
     from traypack.plan import dumps_plan, write_atomic
     from traypack.render import render_plan, write_png
-    from traypack.report.actual import (
-        rectify,
-        segment_tray,
-        segmentation_from_mask,
-        tray_pose_from_photo,
-    )
+    from traypack.report.actual import segmentation_from_mask
     from traypack.report.build import Report
+    from traypack.report.feedback import observe_photo
     from traypack.report.feedback import replan as run_replan
     from traypack.report.robustness import tray_from_plan
 
@@ -252,13 +246,8 @@ def replan(
     fps = _footprints(db, [p.name for p in the_plan.placements], True, "replan")
     _check_sha(the_plan, fps, str(plan))
     if observed is not None:
-        from traypack.frames.localize import check_plan_matches
-
         intr, calib = _photo_inputs(camera, tray, "--observed")
-        check_plan_matches(the_plan, calib)
-        img = read_photo(observed)
-        T, _ = tray_pose_from_photo(img, intr, calib, str(observed))
-        seg = segment_tray(rectify(img, intr, T, t.length_mm, t.width_mm, res_mm))
+        seg = observe_photo(the_plan, read_photo(observed), intr, calib, res_mm, str(observed))
     else:
         assert observed_mask is not None
         if camera is not None or tray is not None:

@@ -21,11 +21,15 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from traypack.errors import BadInput
+
+if TYPE_CHECKING:
+    from traypack.footprint import Footprint
 
 SCHEMA = "traypack.plan/1"
 
@@ -147,3 +151,14 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     d = read_json_file(path, "plan", "write one with `traypack pack ... --out plan.json`",
                        "pass a plan.json written by `traypack pack`")
     return Plan.from_json(d)
+
+
+def check_plan_masks(plan: Plan, footprints: Mapping[str, Footprint], what: str = "the plan",
+                     fix: str = "pass the --db the plan was made from") -> None:
+    """Refuse a plan made with other masks: a placement whose ``mask_sha256`` differs from that of the footprint of
+    the same name in ``footprints`` (name -> footprint, e.g. from the DB) raises :class:`BadInput` (``fix`` says
+    what to do)."""
+    for p in plan.placements:
+        fp = footprints.get(p.name)
+        if fp is not None and p.mask_sha256 and fp.mask_sha256() != p.mask_sha256:
+            raise BadInput(f"{what}: the DB's mask of {p.name} is not the one the plan was made with (sha256 differs)", fix)

@@ -36,7 +36,15 @@ from traypack.footprint import Footprint
 from traypack.pack.tray import Tray
 from traypack.pack.validate import footprint_cells
 from traypack.plan import Placement, Plan
-from traypack.report.actual import MatchSettings, Segmentation, match, split_merged
+from traypack.report.actual import (
+    MatchSettings,
+    Segmentation,
+    match,
+    rectify,
+    segment_tray,
+    split_merged,
+    tray_pose_from_photo,
+)
 from traypack.report.robustness import settings_from_plan, tray_from_plan
 
 
@@ -151,6 +159,23 @@ def without_markers(seg: Segmentation, tray: Tray) -> Segmentation:
         else:
             keep.append(b)
     return replace(seg, labels=labels, blobs=keep)
+
+
+def observe_photo(plan: Plan, image: np.ndarray, intr: Any, calib: Any, res_mm: float = 0.5,
+                  name: str = "photo") -> Segmentation:
+    """The tray as it is in a photo, for :func:`replan`: the plan must be for the calibrated tray; the tray's
+    markers give ``T_camera_tray`` (:func:`traypack.report.actual.tray_pose_from_photo`, whose refusals apply),
+    the floor is rectified at ``res_mm`` mm per pixel and segmented.
+
+    ``image``: (H, W) or (H, W, 3) BGR uint8; ``intr``: :class:`traypack.frames.intrinsics.CameraIntrinsics`;
+    ``calib``: :class:`traypack.frames.calibration.TrayCalibration`. Bad input raises :class:`BadInput`.
+    """
+    from traypack.frames.localize import check_plan_matches
+
+    check_plan_matches(plan, calib)
+    T, _ = tray_pose_from_photo(image, intr, calib, name)
+    t = tray_from_plan(plan)
+    return segment_tray(rectify(image, intr, T, t.length_mm, t.width_mm, res_mm))
 
 
 def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint], seg: Segmentation,
