@@ -24,7 +24,8 @@ from tests.conftest import REPO
 from tests.report_scenes import catalog_db, footprints
 from tests.ros_support import RosCore, require_ros, stop_group
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# rospy 1.15 calls threading.Condition.notifyAll (deprecated in Python 3.10)
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")]
 require_ros(("roscore", "roslaunch"))
 
 import rosgraph  # noqa: E402
