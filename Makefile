@@ -31,7 +31,7 @@ test: install
 ROS_PY ?= /usr/bin/python3
 ROS_VENV := .venv-ros
 ROS_APT := ros-core python3-rospy python3-tf2-ros python3-sensor-msgs python3-geometry-msgs \
-	python3-visualization-msgs python3-std-srvs python3-venv
+	python3-visualization-msgs python3-std-srvs python3-venv rosbash
 
 ros-deps:
 	$(if $(filter 0,$(shell id -u)),,sudo) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(ROS_APT)

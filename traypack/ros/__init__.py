@@ -12,7 +12,7 @@ import sys
 
 #: the Debian packages of ROS 1 the node needs (docs/ros.md)
 APT_PACKAGES = ("ros-core python3-rospy python3-tf2-ros python3-sensor-msgs python3-geometry-msgs "
-                "python3-visualization-msgs python3-std-srvs python3-venv")
+                "python3-visualization-msgs python3-std-srvs python3-venv rosbash")
 
 
 def main() -> None:

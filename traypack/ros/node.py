@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -158,6 +159,7 @@ class TraypackNode:
     # -- requests -------------------------------------------------------------------------------------------------
     def _serve(self, request: str, run: Request, needs_plan: bool) -> TriggerResponse:
         with self._request_lock:
+            t0 = time.monotonic()
             try:
                 params = NodeParams.read(self._param)
                 if needs_plan and self.session.plan is None:
@@ -177,10 +179,11 @@ class TraypackNode:
                 rospy.logerr("traypack %s failed: %s: %s\n%s", request, type(exc).__name__, exc, traceback.format_exc())
                 return TriggerResponse(success=False, message=f"internal error ({type(exc).__name__}: {exc}); see the node's log")
             self._publish(messages)
+            summary = f"{outcome.summary} ({time.monotonic() - t0:.2f} s)"
         for w in outcome.warnings:
             rospy.logwarn("traypack %s: %s", request, w)
-        rospy.loginfo("traypack %s: %s", request, outcome.summary)
-        return TriggerResponse(success=True, message=outcome.summary)
+        rospy.loginfo("traypack %s: %s", request, summary)
+        return TriggerResponse(success=True, message=summary)
 
     def _messages(self, params: NodeParams, outcome: Outcome, last: Frame, stamp: Any) -> dict[str, Any]:
         """Every message of an outcome, built before anything is published."""
