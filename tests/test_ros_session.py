@@ -177,3 +177,20 @@ def test_replan_keeps_what_is_on_the_tray(setup: tuple[Path, np.ndarray, np.ndar
     assert out.replan is not None and set(out.replan.on_tray) == {p.name for p in lay.placements}
     assert [op.placement.name for op in out.to_place] == [p.name for p in plan.placed[2:]]
     assert s.plan is out.plan and out.request == "replan"
+
+
+def test_one_list_of_debian_packages() -> None:
+    """The apt line of the Makefile, of the node's own error message and of docs/ros.md name the same packages."""
+    import re
+
+    from tests.conftest import REPO
+    from traypack.ros import APT_PACKAGES
+
+    make = (REPO / "Makefile").read_text(encoding="utf-8")
+    listed = re.search(r"^ROS_APT := (.*?)\n(?!\t)", make, re.S | re.M)
+    assert listed is not None
+    make_pkgs = listed.group(1).replace("\\\n", " ").split()
+    doc = (REPO / "docs" / "ros.md").read_text(encoding="utf-8")
+    line = re.search(r"sudo apt-get install (.*?)#", doc, re.S)
+    assert line is not None
+    assert make_pkgs == APT_PACKAGES.split() == line.group(1).replace("\\\n", " ").split()
