@@ -33,7 +33,7 @@ import rospy  # noqa: E402
 import tf2_ros  # noqa: E402
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rosgraph_msgs.msg import Log  # noqa: E402
-from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
@@ -78,6 +78,8 @@ class CameraPublisher:
     def __init__(self, info: CameraInfo) -> None:
         self.info = info
         self.pub_image = rospy.Publisher(IMAGE_TOPIC, Image, queue_size=1)
+        self.pub_compressed = rospy.Publisher(IMAGE_TOPIC + "/compressed", CompressedImage, queue_size=1)
+        self.compressed = False  # also publish each frame as a PNG CompressedImage
         self.pub_info = rospy.Publisher(INFO_TOPIC, CameraInfo, queue_size=1)
         self.image: np.ndarray | None = None
         self.first_stamp = 0.0
@@ -110,6 +112,9 @@ class CameraPublisher:
                 self.info.header.stamp = stamp
                 self.pub_info.publish(self.info)
                 self.pub_image.publish(msg)
+                if self.compressed:
+                    ok, png = cv2.imencode(".png", img)
+                    self.pub_compressed.publish(CompressedImage(header=msg.header, format="png", data=png.tobytes()))
                 with self._lock:
                     if self.image is img and not self.first_stamp:
                         self.first_stamp = stamp.to_sec()
@@ -148,15 +153,18 @@ def _scene(calib: TrayCalibration, plan: Plan | None = None, fps: list | None = 
     return np.dstack([g, np.round(g * 0.93), np.round(g * 0.85)]).astype(np.uint8)
 
 
-def _launch(world_env: dict[str, str], folder: Path, db: Path, tray_yml: Path) -> tuple[subprocess.Popen, Path]:  # type: ignore[type-arg]
-    params = folder / "node_params.yaml"
-    params.write_text("wall_cap: .inf\nseed: 0\nmax_image_age: 10.0\ntf_timeout: 5.0\n", encoding="utf-8")
+def _launch(world_env: dict[str, str], folder: Path, db: Path, tray_yml: Path, name: str = "traypack",
+            args: tuple[str, ...] = (f"objects:={' '.join(OBJECTS)}", f"image:={IMAGE_TOPIC}"),
+            extra_params: str = "") -> tuple[subprocess.Popen, Path]:  # type: ignore[type-arg]
+    """`roslaunch traypack traypack.launch` as a user types it (the package found on ROS_PACKAGE_PATH, the node
+    run by the `python3` first on PATH: this venv's)."""
+    params = folder / f"{name}_params.yaml"
+    params.write_text("wall_cap: .inf\nseed: 0\nmax_image_age: 10.0\ntf_timeout: 5.0\n" + extra_params, encoding="utf-8")
     env = dict(world_env, ROS_PACKAGE_PATH=str(REPO / "traypack" / "ros"),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
-    log = folder / "roslaunch.log"
-    cmd = ["roslaunch", "--wait", "traypack", "traypack.launch", f"db:={db}", f"tray:={tray_yml}",
-           f"objects:={' '.join(OBJECTS)}", f"image:={IMAGE_TOPIC}", f"camera_info:={INFO_TOPIC}",
-           f"time_budget:={TIME_BUDGET}", f"params:={params}"]
+    log = folder / f"{name}_roslaunch.log"
+    cmd = ["roslaunch", "--wait", "traypack", "traypack.launch", f"node_name:={name}", f"db:={db}", f"tray:={tray_yml}",
+           *args, f"camera_info:={INFO_TOPIC}", f"time_budget:={TIME_BUDGET}", f"params:={params}"]
     proc = subprocess.Popen(cmd, env=env, cwd=folder, stdin=subprocess.DEVNULL, stdout=log.open("wb"),
                             stderr=subprocess.STDOUT, start_new_session=True)
     return proc, log
@@ -408,3 +416,36 @@ def test_the_tray_frame_under_a_fixed_frame(world: World) -> None:
     ts = w.tf_buffer.lookup_transform("odom", "tray", rospy.Time(0), rospy.Duration(10))
     want = T_odom_base @ np.array(poses["T_base_tray"]["matrix"])
     assert np.abs(matrix_from_transform(ts) - want).max() <= 1e-6
+
+
+def test_a_plan_made_offline_and_compressed_images(world: World) -> None:
+    """A second node started with ~plan_file (a plan made before) and a .../compressed image topic localises it
+    at once, without ~plan: the same poses as `traypack localize` on the decoded image."""
+    w = world
+    plan_json = _latched("plan_json", String).data
+    plan_file = w.folder / "offline_plan.json"
+    plan_file.write_text(plan_json, encoding="utf-8")
+    image = _scene(w.calib, seed=5)
+    w.publisher.compressed = True
+    proc = None
+    try:
+        w.publisher.show(image)
+        proc, log = _launch(w.core.env, w.folder, w.db, w.tray_yml, "traypack_offline",
+                            (f"plan_file:={plan_file}", f"image:={IMAGE_TOPIC}/compressed"), "tray_frame: tray_offline\n")
+        try:
+            rospy.wait_for_service("/traypack_offline/localize", timeout=90)
+        except rospy.ROSException:
+            pytest.fail(f"no /traypack_offline/localize:\n{log.read_text(errors='replace')[-3000:]}")
+        r = rospy.ServiceProxy("/traypack_offline/localize", Trigger)()
+        assert r.success, r.message
+        got = rospy.wait_for_message("/traypack_offline/object_poses", PoseArray, timeout=20)
+        names = json.loads(rospy.wait_for_message("/traypack_offline/poses_json", String, timeout=20).data)["to_place"]
+    finally:
+        w.publisher.compressed = False
+        if proc is not None:
+            stop_group(proc, 20.0)
+    files = _cli_inputs(w, image, plan_json, "offline")
+    on_tray = {p.name for p in Plan.from_json(json.loads(plan_json)).placements if p.extra.get("status") == "on-tray"}
+    want = [o for o in _cli_localize(w, files)["objects"] if o["name"] not in on_tray]
+    assert names == [o["name"] for o in want]
+    _assert_poses_equal(got, [o["object_pose"] for o in want])

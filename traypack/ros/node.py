@@ -108,7 +108,8 @@ class TraypackNode:
         try:
             params = NodeParams.read(self._param)
             params.calibration()
-            params.db_path()
+            if not params.db_path().is_file():
+                raise BadInput(f"no mask DB at {params.db}", "set ~db to the DB made with `traypack db` / `collect`")
             if params.plan_file:
                 plan = self.session.load_plan(params, params.plan_file)
                 rospy.loginfo("traypack: plan %s loaded (%d objects placed)", params.plan_file, len(plan.placed))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,7 @@ class Outcome:
     summary: str = ""
     warnings: list[str] = field(default_factory=list)
 
-    def poses_json(self) -> dict:  # type: ignore[type-arg]
+    def poses_json(self) -> dict[str, Any]:
         """poses.json (`traypack localize`'s schema) with ``to_place``: the names of the published poses."""
         doc = self.localization.to_json()
         doc["to_place"] = [op.placement.name for op in self.to_place]
@@ -145,8 +146,7 @@ class TraySession:
     # -- requests -----------------------------------------------------------------------------------------------
     def locate(self, params: NodeParams, frames: Sequence[Frame], plan: Plan) -> Localization:
         """``plan``'s poses in the base frame from ``frames`` (`traypack localize` with T_base_camera from tf)."""
-        if not frames:
-            raise BadInput("no camera frame", "wait for the camera's images")
+        _need_frames(frames)
         check_static_camera(frames)
         last = frames[-1]
         ext = Extrinsics(last.T_base_camera, last.base_frame, last.camera_frame,
@@ -156,6 +156,7 @@ class TraySession:
 
     def make_plan(self, params: NodeParams, frames: Sequence[Frame]) -> Outcome:
         """~plan: plan the objects (`traypack pack` with the tray of the calibration) and localise the new plan."""
+        _need_frames(frames)
         calib = params.calibration()
         names = params.object_names()
         with MaskDB.open(params.db_path()) as db:
@@ -184,8 +185,7 @@ class TraySession:
         """~replan: observe the tray in the latest frame, keep what stands there and every still-feasible planned
         position, re-plan the rest (`traypack replan --observed`), and localise the new plan."""
         plan = self._current()
-        if not frames:
-            raise BadInput("no camera frame", "wait for the camera's images")
+        _need_frames(frames)
         fps = _footprints(params, [p.name for p in plan.placements])
         self._check_plan(params, plan, fps, "the current plan")
         last = frames[-1]
@@ -200,6 +200,11 @@ class TraySession:
         summary = (f"on the tray {len(rp.on_tray)}, kept {len(rp.kept)}, re-planned {m.get('replanned', 0)}, placed "
                    f"{m['placed']}/{m['requested']}; " + _loc_line(loc, len(todo)))
         return Outcome("replan", rp.plan, loc, fps, todo, rp, summary, warnings + _loc_warnings(loc))
+
+
+def _need_frames(frames: Sequence[Frame]) -> None:
+    if not frames:
+        raise BadInput("no camera frame", "wait for the camera's images")
 
 
 def _to_place(loc: Localization) -> list[ObjectPose]:
