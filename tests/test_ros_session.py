@@ -180,7 +180,8 @@ def test_replan_keeps_what_is_on_the_tray(setup: tuple[Path, np.ndarray, np.ndar
 
 
 def test_one_list_of_debian_packages() -> None:
-    """The apt line of the Makefile, of the node's own error message and of docs/ros.md name the same packages."""
+    """The apt line of the Makefile, of the node's own error message, of docs/ros.md and of the README name the
+    same packages."""
     import re
 
     from tests.conftest import REPO
@@ -190,7 +191,8 @@ def test_one_list_of_debian_packages() -> None:
     listed = re.search(r"^ROS_APT := (.*?)\n(?!\t)", make, re.S | re.M)
     assert listed is not None
     make_pkgs = listed.group(1).replace("\\\n", " ").split()
-    doc = (REPO / "docs" / "ros.md").read_text(encoding="utf-8")
-    line = re.search(r"sudo apt-get install (.*?)#", doc, re.S)
-    assert line is not None
-    assert make_pkgs == APT_PACKAGES.split() == line.group(1).replace("\\\n", " ").split()
+    assert make_pkgs == APT_PACKAGES.split()
+    for doc in (REPO / "docs" / "ros.md", REPO / "README.md"):
+        line = re.search(r"sudo apt-get install (.*?)#", doc.read_text(encoding="utf-8"), re.S)
+        assert line is not None, doc
+        assert line.group(1).replace("\\\n", " ").split() == make_pkgs, doc
