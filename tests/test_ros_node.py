@@ -95,7 +95,7 @@ class CameraPublisher:
         t_end = time.monotonic() + 20
         while not self.first_stamp and time.monotonic() < t_end:
             time.sleep(0.05)
-        time.sleep(1.0)  # four frames later the node's latest frame is this scene
+        time.sleep(1.5)  # six frames later the node's latest frame is this scene
         return self.first_stamp
 
     def _run(self) -> None:
@@ -159,7 +159,7 @@ def _launch(world_env: dict[str, str], folder: Path, db: Path, tray_yml: Path, n
     """`roslaunch traypack traypack.launch` as a user types it (the package found on ROS_PACKAGE_PATH, the node
     run by the `python3` first on PATH: this venv's)."""
     params = folder / f"{name}_params.yaml"
-    params.write_text("wall_cap: .inf\nseed: 0\nmax_image_age: 10.0\ntf_timeout: 5.0\n" + extra_params, encoding="utf-8")
+    params.write_text("wall_cap: .inf\nseed: 0\nmax_image_age: 10.0\nimage_timeout: 10.0\ntf_timeout: 5.0\n" + extra_params, encoding="utf-8")
     env = dict(world_env, ROS_PACKAGE_PATH=str(REPO / "traypack" / "ros"),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     log = folder / f"{name}_roslaunch.log"

@@ -64,7 +64,7 @@ class TraypackNode:
     def __init__(self) -> None:
         self.session = TraySession()
         self._request_lock = threading.Lock()
-        self._frames_lock = threading.Lock()
+        self._frames_lock = threading.Condition()
         self._images: deque[tuple[Any, float]] = deque(maxlen=MAX_IMAGES)
         self._camera_info: Any = None
         self.image_topic = rospy.resolve_name(HSR_IMAGE)
@@ -93,10 +93,12 @@ class TraypackNode:
     def _on_image(self, msg: Any) -> None:
         with self._frames_lock:
             self._images.append((msg, rospy.get_rostime().to_sec()))
+            self._frames_lock.notify_all()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         with self._frames_lock:
             self._camera_info = msg
+            self._frames_lock.notify_all()
 
     @staticmethod
     def _param(name: str, default: Any) -> Any:
@@ -127,8 +129,11 @@ class TraypackNode:
         return matrix_from_transform(ts)
 
     def _frames(self, params: NodeParams) -> tuple[list[Frame], Any]:
-        """The latest ``~images`` frames (oldest first) and the newest one's stamp."""
+        """The latest ``~images`` frames (oldest first) and the newest one's stamp; waits up to ``~image_timeout``
+        for the first ones (a request right after start-up)."""
         with self._frames_lock:
+            self._frames_lock.wait_for(lambda: len(self._images) >= params.images and self._camera_info is not None,
+                                       params.image_timeout)
             got = list(self._images)[-params.images:]
             info = self._camera_info
         if not got:
@@ -217,8 +222,8 @@ USAGE = """usage: traypack-ros [ROS remappings and _param:=value ...]   (or: ros
 
 The traypack ROS 1 node (docs/ros.md). Parameters (private, ~name): db, tray_calibration, objects,
 objects_file, plan_file, base_frame, camera_frame, tray_frame, tray_parent_frame, rectified, images,
-max_image_age, tf_timeout, and the planning / localisation / feedback options of `traypack pack`,
-`localize` and `replan`. Services: ~plan, ~localize, ~replan (std_srvs/Trigger).
+max_image_age, image_timeout, tf_timeout, and the planning / localisation / feedback options of
+`traypack pack`, `localize` and `replan`. Services: ~plan, ~localize, ~replan (std_srvs/Trigger).
 Image topics: %s and %s (remap them).""" % (HSR_IMAGE, HSR_CAMERA_INFO)
 
 

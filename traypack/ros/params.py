@@ -48,6 +48,7 @@ class NodeParams:
     rectified: bool = True  #: the image is rectified: intrinsics from camera_info P (no distortion), else K and D
     images: int = 1  #: how many of the latest frames of a static camera to combine
     max_image_age: float = 2.0  #: refuse when the latest frame arrived longer ago than this, s (0 = no limit)
+    image_timeout: float = 2.0  #: how long a request waits for its first frame(s) and camera_info, s
     tf_timeout: float = 1.0  #: how long to wait for the camera's transform, s
     # planning (`traypack pack`'s options)
     resolution: float = 1.0
@@ -87,8 +88,8 @@ class NodeParams:
             if not getattr(self, name) > 0 or not math.isfinite(getattr(self, name)):
                 raise BadInput(f"parameter ~{name} must be a positive number, got {getattr(self, name)}",
                                f"set ~{name} to a value > 0")
-        for name in ("margin_mm", "clearance_mm", "observed_margin_mm", "max_image_age", "max_reprojection_px",
-                     "search_resolution"):
+        for name in ("margin_mm", "clearance_mm", "observed_margin_mm", "max_image_age", "image_timeout",
+                     "max_reprojection_px", "search_resolution"):
             if not getattr(self, name) >= 0 or not math.isfinite(getattr(self, name)):
                 raise BadInput(f"parameter ~{name} must be 0 or more, got {getattr(self, name)}", f"set ~{name} to a value >= 0")
         if not 1 <= self.images <= MAX_IMAGES:
