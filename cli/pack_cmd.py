@@ -12,12 +12,13 @@ from cli.common import DbOption, handles_bad_input
 from traypack.db import MaskDB
 from traypack.errors import BadInput
 from traypack.objects_file import read_objects_file
-from traypack.pack import HSR, PackSettings, Tray, parse_hand, parse_tray_size
+from traypack.pack import PackSettings, Tray, parse_tray_size
 from traypack.pack.fine import search_factor
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
 from traypack.pack.planner import DEFAULT_GAP_MM
 from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
-from traypack.pack.risk import DEFAULT_TRIALS, PlacementError, plan_risk
+from traypack.pack.risk import DEFAULT_TRIALS, plan_risk
+from traypack.pack.robot import resolve_robot
 from traypack.pack.safe import RiskSettings, plan_with_risk
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
@@ -76,20 +77,6 @@ def resolve_tray(spec: str, resolution: float, margin_mm: float, tray_mask: Path
         t = make(floor=load_grid_image(tray_mask, t.shape, "tray mask") if tray_mask else None,
                  occupied=load_grid_image(occupied, t.shape, "occupied") if occupied else None)
     return t
-
-
-def resolve_robot(robot: str | None, hand: str | None, sigma_mm: float | None,
-                  yaw_sigma_deg: float | None) -> tuple[object, PlacementError]:
-    """(hand, placement error) from ``--robot`` and the flags that override it (``--hand``,
-    ``--placement-sigma-mm``, ``--placement-yaw-sigma-deg``); without a robot: ``--hand`` (default hsr) and no error."""
-    from traypack.pack.robot import read_robot
-
-    prof = read_robot(robot) if robot is not None else None
-    the_hand = parse_hand(hand) if hand is not None else (prof.hand if prof is not None else HSR)
-    base = prof.error if prof is not None else PlacementError()
-    error = PlacementError(base.sigma_mm if sigma_mm is None else sigma_mm,
-                           base.yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
-    return the_hand, error
 
 
 @handles_bad_input

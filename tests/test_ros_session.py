@@ -86,6 +86,26 @@ def test_params_accept_ros_spellings(tmp_path: Path) -> None:
         _params(tmp_path, db="").db_path()
 
 
+def test_params_robot_profile_and_markers_on_the_floor(tmp_path: Path) -> None:
+    """~robot gives the hand and the placement error (overridden one by one, as on the CLI); the tray of a
+    calibration with a marker on the floor keeps it free."""
+    p = _params(tmp_path, robot="hsr")
+    hand, err = p.robot_model()
+    assert hand is not None and hand.finger_width_mm == 40.0 and (err.sigma_mm, err.yaw_sigma_deg) == (2.4, 0.5)
+    assert p.risk().max_risk == 0.05
+    hand, err = _params(tmp_path, robot="hsr", hand="none", placement_sigma_mm=1.0).robot_model()
+    assert hand is None and (err.sigma_mm, err.yaw_sigma_deg) == (1.0, 0.5)
+    assert not _params(tmp_path).risk().error.declared  # no robot, no error: today's planner
+    doc = {"tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250", "marker_size_mm": 100,
+           "markers": [{"id": 0, "position_mm": [70, 70, 0]}]}
+    from traypack.frames.calibration import parse_tray_calibration
+
+    tray = _params(tmp_path).tray(parse_tray_calibration(doc))
+    assert [k.label for k in tray.keepouts] == ["marker 0"] and not tray.usable()[200, 70]
+    with pytest.raises(BadInput, match="robot profile"):
+        _params(tmp_path, robot="nosuch").robot_model()
+
+
 # -- requests -------------------------------------------------------------------------------------------------
 def test_plan_localises_in_the_base_frame(setup: tuple[Path, np.ndarray, np.ndarray]) -> None:
     folder, good, _ = setup

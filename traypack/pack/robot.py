@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from traypack.errors import BadInput
-from traypack.pack.hand import Hand
+from traypack.pack.hand import HSR, Hand, parse_hand
 from traypack.pack.risk import PlacementError
 
 SCHEMA = "traypack.robot/1"
@@ -106,3 +106,16 @@ def read_robot(spec: str | Path) -> RobotProfile:
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise BadInput(f"{p} is not valid UTF-8 YAML ({str(exc).splitlines()[0]})", "fix the robot profile") from exc
     return parse_robot(doc, str(p))
+
+
+def resolve_robot(robot: str | Path | None, hand: str | None, sigma_mm: float | None,
+                  yaw_sigma_deg: float | None) -> tuple[Hand | None, PlacementError]:
+    """(hand, placement error) from a robot profile (``robot``: a shipped name or a file; None: none) and the values
+    that override it: ``hand`` (hsr, none, or WIDTH,THICKNESS,OPENING), ``sigma_mm``, ``yaw_sigma_deg`` (None: the
+    profile's). Without a profile: the hand given, else the HSR's, and no error."""
+    prof = read_robot(robot) if robot is not None else None
+    the_hand = parse_hand(hand) if hand is not None else (prof.hand if prof is not None else HSR)
+    base = prof.error if prof is not None else PlacementError()
+    error = PlacementError(base.sigma_mm if sigma_mm is None else sigma_mm,
+                           base.yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
+    return the_hand, error

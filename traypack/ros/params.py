@@ -19,7 +19,10 @@ from traypack.errors import BadInput
 from traypack.frames.calibration import TrayCalibration, read_tray_calibration
 from traypack.frames.localize import LocalizeSettings
 from traypack.objects_file import read_objects_file
-from traypack.pack import PackSettings, Tray, parse_hand
+from traypack.pack import Hand, PackSettings, Tray
+from traypack.pack.risk import PlacementError
+from traypack.pack.robot import resolve_robot
+from traypack.pack.safe import RiskSettings
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
 from traypack.pack.planner import DEFAULT_GAP_MM
 from traypack.pack.portfolio import MAX_WORKERS
@@ -58,7 +61,11 @@ class NodeParams:
     order: str = "height"
     gap_mm: float = DEFAULT_GAP_MM
     rotations: int = 24
-    hand: str = "hsr"
+    hand: str = ""  #: "" = the ~robot profile's hand, else hsr; or none, or WIDTH,THICKNESS,OPENING (mm)
+    robot: str = ""  #: a robot profile (hand and placement error): a shipped name (hsr) or a YAML file; "" = none
+    placement_sigma_mm: float = -1.0  #: the robot's placement error, 1-sigma per axis, mm; -1 = the ~robot's, else 0
+    placement_yaw_sigma_deg: float = -1.0  #: its yaw error, 1-sigma, degrees; -1 = the ~robot's, else 0
+    max_risk: float = 0.05  #: with a placement error: the plan's P(some collision or overhang) at most this
     time_budget: float = DEFAULT_TIME_BUDGET_S
     seed: int = 0
     workers: int = 1
@@ -125,14 +132,26 @@ class NodeParams:
         raise BadInput("no objects to plan: ~objects and ~objects_file are empty",
                        "set ~objects to a list of names from the DB, e.g. rosparam set /traypack/objects '[025_mug]'")
 
+    def robot_model(self) -> tuple[Hand | None, PlacementError]:
+        """(hand, placement error) of ~robot with ~hand, ~placement_sigma_mm and ~placement_yaw_sigma_deg
+        overriding it (as `traypack pack --robot --hand --placement-sigma-mm --placement-yaw-sigma-deg`)."""
+        sigma = None if self.placement_sigma_mm == -1 else self.placement_sigma_mm
+        yaw = None if self.placement_yaw_sigma_deg == -1 else self.placement_yaw_sigma_deg
+        return resolve_robot(self.robot or None, self.hand or None, sigma, yaw)
+
     def pack_settings(self) -> PackSettings:
         """The planner settings (the same defaults as `traypack pack`)."""
         return PackSettings(strategy=self.strategy, order=self.order, gap_mm=self.gap_mm, rotations=self.rotations,
-                            hand=parse_hand(self.hand), search_res_mm=self.search_resolution or None)
+                            hand=self.robot_model()[0], search_res_mm=self.search_resolution or None)
+
+    def risk(self) -> RiskSettings:
+        """What the risk-aware planner plans for (no error declared: today's planner)."""
+        return RiskSettings(self.robot_model()[1], self.max_risk)
 
     def tray(self, calib: TrayCalibration) -> Tray:
-        """The tray to plan on: the calibration's inner size at ~resolution with ~margin_mm."""
-        return Tray(calib.length_mm, calib.width_mm, self.resolution, self.margin_mm)
+        """The tray to plan on: the calibration's inner size at ~resolution with ~margin_mm, its markers on the
+        floor kept free (`traypack pack --tray tray.yml`)."""
+        return Tray.from_calibration(calib, self.resolution, self.margin_mm)
 
     def wall_cap_s(self) -> float | None:
         """The planner's wall-clock cap: None for its default."""

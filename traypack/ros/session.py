@@ -26,6 +26,8 @@ from traypack.frames.localize import Localization, localize
 from traypack.frames.poses import ObjectPose
 from traypack.frames.transforms import rotation_angle_deg
 from traypack.pack.portfolio import optimise_portfolio
+from traypack.pack.risk import plan_risk
+from traypack.pack.safe import plan_with_risk
 from traypack.plan import Plan, check_plan_masks, read_plan
 from traypack.report.feedback import Replan, observe_photo, replan
 from traypack.report.robustness import tray_from_plan
@@ -161,8 +163,17 @@ class TraySession:
         names = params.object_names()
         with MaskDB.open(params.db_path()) as db:
             fps_list = db.footprints(names)
-        plan = optimise_portfolio(fps_list, params.tray(calib), params.pack_settings(), time_budget_s=params.time_budget,
-                                  seed=params.seed, workers=params.workers, wall_cap_s=params.wall_cap_s())
+        risk = params.risk()
+        settings = params.pack_settings()
+        if risk.error.declared and settings.strategy == "compact":  # as `traypack pack --placement-sigma-mm`
+            plan = plan_with_risk(fps_list, params.tray(calib), settings, risk, time_budget_s=params.time_budget,
+                                  seed=params.seed, wall_cap_s=params.wall_cap_s())
+        else:
+            plan = optimise_portfolio(fps_list, params.tray(calib), settings, time_budget_s=params.time_budget,
+                                      seed=params.seed, workers=params.workers, wall_cap_s=params.wall_cap_s())
+            if risk.error.declared:
+                plan.metrics["risk"] = plan_risk(plan, fps_list, params.tray(calib), risk.error, risk.trials,
+                                                 params.seed).to_json()
         fps = {fp.name: fp for fp in fps_list}
         loc = self.locate(params, frames, plan)
         self.plan, self.footprints = plan, fps
