@@ -156,16 +156,17 @@ def pack(
             raise BadInput("--search-resolution is the native engine's search grid", "drop it, or use --engine native")
         search_factor(search_resolution, t.mm_per_px)
     risk_aware = error.declared and engine == "native" and strategy == "compact"
-    if risk_aware and (workers > 1 or search_resolution is not None):
-        raise BadInput("the risk-aware planner (a placement error declared) runs one search process on one grid",
-                       "drop --workers / --search-resolution, or plan without --placement-sigma-mm")
+    if risk_aware and search_resolution is not None:
+        raise BadInput("the risk-aware planner (a placement error declared) searches on one grid",
+                       "drop --search-resolution, or plan without --placement-sigma-mm")
     for path, what in ((out, "--out"), (png, "--png")):
         if path is not None and not path.parent.exists():
             raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
     with MaskDB.open(db) as d:
         fps = d.footprints(requested)
     if risk_aware:
-        plan = plan_with_risk(fps, t, settings, risk, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap)
+        plan = plan_with_risk(fps, t, settings, risk, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap,
+                              workers=workers)
     elif engine == "sparrow":
         from traypack.pack.sparrow import plan_sparrow
 

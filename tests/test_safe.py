@@ -88,11 +88,12 @@ def test_stated_risk_is_the_risk_of_the_plan_as_written(cat, safe_plan) -> None:
 
 
 def test_same_inputs_same_plan(cat) -> None:  # type: ignore[no-untyped-def]
-    """The library call gives the CLI's plan again (work-counted budget, seeded draws): run twice, same plan."""
+    """Work-counted budgets and seeded draws: run twice, in this process and with the searches in two worker
+    processes, the same plan."""
     _, fps = cat
     few = [f for f in fps if f.name in ("007_tuna_fish_can", "061_foam_brick", "025_mug")]
     a, b = (plan_with_risk(few, Tray(), PackSettings(hand=HSR), RiskSettings(ERR), time_budget_s=0.05, seed=3,
-                           wall_cap_s=float("inf")) for _ in range(2))
+                           wall_cap_s=float("inf"), workers=w) for w in (1, 2))
     strip = lambda p: {k: v for k, v in p.to_json().items() if k != "timing_ms"}  # noqa: E731
     assert strip(a) == strip(b)
     assert a.metrics["risk"]["seed"] == 3

@@ -33,8 +33,10 @@ def plan_key(plan: Plan, seed: int) -> tuple[float, ...]:
     return (float(m["requested"] - m["placed"]), float(m["used_length_mm"]), -float(w) * float(h), float(seed))
 
 
-def _one(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, time_budget_s: float, seed: int,
-         wall_cap_s: float | None) -> Plan:
+def optimise_in_worker(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, time_budget_s: float,
+                       seed: int, wall_cap_s: float | None) -> Plan:
+    """:func:`~traypack.pack.optimise.optimise` in a worker process of a pool: OpenCV on one thread (the workers are
+    the parallelism)."""
     import cv2
 
     cv2.setNumThreads(1)  # one core per worker: the workers are the parallelism
@@ -57,7 +59,7 @@ def optimise_portfolio(footprints: Sequence[Footprint], tray: Tray, settings: Pa
         return optimise(footprints, tray, settings, time_budget_s=time_budget_s, seed=seed, wall_cap_s=wall_cap_s)
     seeds = [seed + w for w in range(workers)]
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-        futures = [ex.submit(_one, list(footprints), tray, settings, time_budget_s, s, wall_cap_s) for s in seeds]
+        futures = [ex.submit(optimise_in_worker, list(footprints), tray, settings, time_budget_s, s, wall_cap_s) for s in seeds]
         plans = [f.result() for f in futures]
     best, _ = min(zip(plans, seeds), key=lambda ps: plan_key(*ps))
     opt = best.settings.setdefault("optimiser", {})

@@ -110,6 +110,7 @@ class _Context:
     seed: int
     wall_cap_s: float | None
     grid: TrayGrid
+    workers: int = 1
     fields: dict[int, ShapeField] = field(default_factory=dict)
     fingers: dict[int, ShapeField | None] = field(default_factory=dict)
     log: list[dict[str, Any]] = field(default_factory=list)
@@ -278,10 +279,33 @@ def polish(ctx: _Context, cand: Candidate) -> Candidate:
     return best
 
 
+def _search_all(ctx: _Context, footprints: list[Footprint], jobs: list[tuple[float, float, float, int]],
+                t_end: float) -> list[Plan]:
+    """The optimiser's plan of every job (rung, gap, margin, seed), restated on the user's tray: in this process,
+    or in ``ctx.workers`` processes (each run is work-counted: the same plans either way). Stops early (fewer
+    plans) only past ``t_end``."""
+    from traypack.pack.optimise import optimise
+    from traypack.pack.portfolio import optimise_in_worker
+
+    args = [(footprints, *_inflated(ctx, gap, margin), ctx.time_budget_s, seed, ctx.wall_cap_s)
+            for _, gap, margin, seed in jobs]
+    if ctx.workers <= 1:
+        out = []
+        for a in args:
+            if time.perf_counter() > t_end:
+                break
+            out.append(_restore(ctx, optimise(*a[:3], time_budget_s=a[3], seed=a[4], wall_cap_s=a[5])))
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=ctx.workers, mp_context=mp.get_context("spawn")) as ex:
+        futures = [ex.submit(optimise_in_worker, *a) for a in args]
+        return [_restore(ctx, f.result()) for f in futures]
+
+
 def _candidates_for(ctx: _Context, footprints: list[Footprint], t_end: float) -> list[Candidate]:
     """Every candidate layout of ``footprints`` (see the module docstring, steps 1-3)."""
-    from traypack.pack.optimise import optimise
-
     sub = replace(ctx, footprints=footprints)
     bound = ctx.risk.max_risk
     tau0 = start_tau(len(footprints), bound)
@@ -313,22 +337,19 @@ def _candidates_for(ctx: _Context, footprints: list[Footprint], t_end: float) ->
             k += 1
     # 2. the search at the crossing rung and the one below it
     out: list[Candidate] = list(probes.values())
-    raw: list[Candidate] = []
+    jobs = []
     for dk, seeds in SEARCH_RUNGS:
         kk = k + dk
         gap, margin = _rung(sub, tau0 + TAU_STEP * kk)
-        t, s = _inflated(sub, gap, margin)
-        for j in range(seeds):
-            if time.perf_counter() > t_end:
-                break
-            p = _restore(sub, optimise(footprints, t, s, time_budget_s=ctx.time_budget_s, seed=ctx.seed + j,
-                                       wall_cap_s=ctx.wall_cap_s))
-            c = Candidate(f"rung {kk:g} (gap {gap:g}, margin {margin:g}) seed {ctx.seed + j}", p,
-                          _evaluate(sub, p, SEARCH_TRIALS, _search_seed(sub)))
-            ctx.log.append({"rung": kk, "gap_mm": gap, "margin_mm": margin, "seed": ctx.seed + j, "stage": "search",
-                            "used_length_mm": p.metrics["used_length_mm"], "placed": p.metrics["placed"],
-                            "p_either": round(c.risk.p_either, 4)})
-            raw.append(c)
+        jobs += [(kk, gap, margin, ctx.seed + j) for j in range(seeds)]
+    raw: list[Candidate] = []
+    for (kk, gap, margin, seed), p in zip(jobs, _search_all(sub, footprints, jobs, t_end), strict=False):
+        c = Candidate(f"rung {kk:g} (gap {gap:g}, margin {margin:g}) seed {seed}", p,
+                      _evaluate(sub, p, SEARCH_TRIALS, _search_seed(sub)))
+        ctx.log.append({"rung": kk, "gap_mm": gap, "margin_mm": margin, "seed": seed, "stage": "search",
+                        "used_length_mm": p.metrics["used_length_mm"], "placed": p.metrics["placed"],
+                        "p_either": round(c.risk.p_either, 4)})
+        raw.append(c)
     out += raw
     # 3. clearance where it buys risk: the shortest layouts not far off the bound, and the best within it
     near = sorted((c for c in raw if c.placed == len(footprints) and c.risk.p_either_upper95 <= 3 * bound),
@@ -350,14 +371,18 @@ def _candidates_for(ctx: _Context, footprints: list[Footprint], t_end: float) ->
 
 
 def plan_with_risk(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, risk: RiskSettings,
-                   time_budget_s: float = 1.0, seed: int = 0, wall_cap_s: float | None = None) -> Plan:
+                   time_budget_s: float = 1.0, seed: int = 0, wall_cap_s: float | None = None,
+                   workers: int = 1) -> Plan:
     """The risk-aware plan of ``footprints`` (see the module docstring); ``metrics.risk`` states its risk on draws
-    of seed ``seed`` that the search never used."""
+    of seed ``seed`` that the search never used. ``workers`` > 1 runs the optimiser's searches in that many
+    processes (the same plan, sooner on idle cores)."""
     if not footprints:
         raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
     t0 = time.perf_counter()
     fps = list(footprints)
-    ctx = _Context(fps, tray, settings, risk, time_budget_s, seed, wall_cap_s, TrayGrid.of(tray))
+    if not 1 <= workers <= 64:
+        raise BadInput(f"workers must be 1..64, got {workers}", "use one worker per idle core")
+    ctx = _Context(fps, tray, settings, risk, time_budget_s, seed, wall_cap_s, TrayGrid.of(tray), workers=workers)
     # generous wall-clock guard: the search stops early only on a much slower machine
     budget_s = (wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0) * 12.0
     t_end = t0 + budget_s
