@@ -101,6 +101,6 @@ def test_pruned_construction_equals_unpruned(hand: Hand | None) -> None:
     pool = EnginePool(FeasibilityEngine(tray, full.pad))
     pool.coarse = NoBound()  # type: ignore[assignment]
     every = construct(objs, build, rank, pool, Compact())
-    assert [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in pruned] == \
-           [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in every]
+    assert [None if v is None else (v.kernel.yaw_deg, v.r0, v.c0) for v in pruned] == \
+           [None if v is None else (v.kernel.yaw_deg, v.r0, v.c0) for v in every]
     assert sum(v is not None for v in pruned) >= 4

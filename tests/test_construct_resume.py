@@ -15,7 +15,7 @@ from traypack.pack.tray import Tray
 
 
 def _cells(lay):
-    return [None if v is None else (v[0].yaw_deg, v[1], v[2]) for v in lay]
+    return [None if v is None else (v.kernel.yaw_deg, v.r0, v.c0) for v in lay]
 
 
 def _setup(seed: int, hand: Hand | None):

@@ -18,6 +18,7 @@ from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack import Hand, PackSettings, Tray
 from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.fine import (SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
                                 to_fine)
 from traypack.pack.optimise import _exact_ok, optimise
@@ -88,7 +89,7 @@ def random_boxes(rng: np.random.Generator, n: int) -> list[Footprint]:
 
 
 def random_layout(rng: np.random.Generator, tray: Tray, fps: list[Footprint], k: int, gap: float,
-                  hand: Hand | None) -> tuple[list, FeasibilityEngine, list[int]]:
+                  hand: Hand | None) -> tuple[Layout, FeasibilityEngine, list[int]]:
     """Objects dropped one by one at random feasible search-grid cells (in execution order = list order),
     mapped to the tray grid: a feasible tray-grid layout with air around the objects."""
     ct = coarse_tray(tray, k)
@@ -97,25 +98,26 @@ def random_layout(rng: np.random.Generator, tray: Tray, fps: list[Footprint], k:
     pad_c = pad_for(kern)
     eng_c = FeasibilityEngine(ct, pad_c)
     objects = eng_c._padded(ct.occupied_grid())
-    lay: list = []
+    lay = Layout()
+    cells: list[Placed | None] = []
     for kc in kern:
         eng_c.set_state(objects)
         ok = eng_c.feasible(kc)
         rr, cc = np.nonzero(ok.ok)
         if rr.size == 0:
-            lay.append(None)
+            cells.append(None)
             continue
         j = int(rng.integers(rr.size))
-        r0, c0 = int(rr[j]) + ok.r_off, int(cc[j]) + ok.c_off
-        lay.append((kc, r0, c0))
-        kh, kw = kc.shape
-        objects[r0 : r0 + kh, c0 : c0 + kw] |= kc.core
-    pad = pad_for([v[0].fine for v in lay if v is not None])
+        v = Placed(kc, int(rr[j]) + ok.r_off, int(cc[j]) + ok.c_off)
+        cells.append(v)
+        objects[v.window] |= kc.core
+    lay = Layout(cells)
+    pad = pad_for([v.kernel.fine for _, v in lay.placed()])
     fine = to_fine(lay, pad_c, k, pad)
     eng = FeasibilityEngine(tray, pad)
     for v, w in zip(lay, fine):  # the same poses on both grids
         if v is not None:
-            assert eng.pose_mm(*w) == pytest.approx(eng_c.pose_mm(*v), abs=1e-9)
+            assert eng.pose_mm(w.kernel, w.r0, w.c0) == pytest.approx(eng_c.pose_mm(v.kernel, v.r0, v.c0), abs=1e-9)
     return fine, eng, list(range(len(fps)))
 
 
@@ -136,16 +138,14 @@ def test_slide_keeps_feasibility_and_ends_where_nothing_moves_left(seed) -> None
     out, moves = slide(eng, lay, rank, k)
     assert direct_ok(eng, out, order) and _exact_ok(eng, out, order)
     assert moves > 0  # random drops leave room
-    for i, v in enumerate(out):
-        if v is None:
-            continue
-        kern, r0, c0 = v
-        assert c0 <= lay[i][2]  # only ever to the left
+    for i, v in out.placed():
+        kern, r0, c0 = v.kernel, v.r0, v.c0
+        assert c0 <= lay.placement(i).c0  # only ever to the left
         # brute force: no position within the window with a smaller column is feasible
         for r in range(r0 - SLIDE_ROWS * k, r0 + SLIDE_ROWS * k + 1):
             for c in range(c0 - SLIDE_COLS * k, c0):
-                trial = list(out)
-                trial[i] = (kern, r, c)
+                trial = out.copy()
+                trial[i] = Placed(kern, r, c)
                 assert not direct_ok(eng, trial, order), (i, r, c)
 
 
@@ -172,7 +172,7 @@ def test_shorten_keeps_feasibility_kernels_and_never_lengthens() -> None:
         assert outs[1][0] == out and outs[1][1:] == (attempts, done, clock)  # deterministic per rng seed
         assert not clock and attempts >= done >= 0
         assert direct_ok(eng, out, order) and _exact_ok(eng, out, order)
-        assert all((a is None) == (b is None) and (a is None or a[0] is b[0]) for a, b in zip(slid, out))
+        assert all((a is None) == (b is None) and (a is None or a.kernel is b.kernel) for a, b in zip(slid, out))
         assert right_edge(out) <= right_edge(slid)
         assert (right_edge(out) < right_edge(slid)) == (done > 0)
         shorter += done > 0
@@ -193,12 +193,12 @@ def test_direct_check_agrees_with_the_exact_check() -> None:
     lay, eng, order = random_layout(rng, Tray(90.0, 50.0, 1.0), random_boxes(rng, 4), 2, 2.0, HAND)
     seen = set()
     for _ in range(60):
-        trial = list(lay)
+        trial = lay.copy()
         i = int(rng.integers(len(trial)))
-        if trial[i] is None:
+        v = trial[i]
+        if v is None:
             continue
-        kern, r0, c0 = trial[i]
-        trial[i] = (kern, r0 + int(rng.integers(-6, 7)), c0 + int(rng.integers(-6, 7)))
+        trial[i] = v.at(v.r0 + int(rng.integers(-6, 7)), v.c0 + int(rng.integers(-6, 7)))
         a = direct_ok(eng, trial, order)
         assert a == _exact_ok(eng, trial, order)
         seen.add(a)

@@ -10,6 +10,7 @@ from tests.conftest import disc_mask, rect_mask
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.planner import PackSettings, build_kernels, pad_for
 from traypack.pack.raster import yaws
 from traypack.pack.separator import DEPTH_CAP, KEEP_W, Separator, depth_weights
@@ -43,12 +44,12 @@ def _separator(hand: Hand | None, gap: float, tray: Tray | None = None):
 def _accepted_in_order(eng: FeasibilityEngine, lay) -> bool:
     """The exact engine's verdict on the whole layout, placed in execution (index) order."""
     objects = eng._padded(eng.tray.occupied_grid())
-    for k, r0, c0 in lay:
+    for v in lay:
         eng.set_state(objects)
-        if not eng.fits_at(k, r0, c0):
+        if not eng.fits_at(v.kernel, v.r0, v.c0):
             return False
         objects = objects.copy()
-        objects[r0 : r0 + k.shape[0], c0 : c0 + k.shape[1]] |= k.core
+        objects[v.window] |= v.kernel.core
     return True
 
 
@@ -72,13 +73,13 @@ def test_pair_overlap_is_zero_exactly_when_the_exact_engine_accepts(hand, gap) -
         i, j = sorted(int(x) for x in rng.choice(len(objs), size=2, replace=False))
         ki = objs[i].kernels[int(rng.integers(len(objs[i].kernels)))]
         kj = objs[j].kernels[int(rng.integers(len(objs[j].kernels)))]
-        vi = sep.clamp((ki, int(rng.integers(0, 80)), int(rng.integers(0, 110))))
-        vj = sep.clamp((kj, vi[1] + int(rng.integers(-40, 41)), vi[2] + int(rng.integers(-50, 51))))
-        lay = [None] * len(objs)
+        vi = sep.clamp(Placed(ki, int(rng.integers(0, 80)), int(rng.integers(0, 110))))
+        vj = sep.clamp(Placed(kj, vi.r0 + int(rng.integers(-40, 41)), vi.c0 + int(rng.integers(-50, 51))))
+        lay = Layout.empty(len(objs))
         lay[i], lay[j] = vi, vj
         o = sep.pair(lay, i, j)
         ok = _accepted_in_order(eng, [vi, vj])  # i executes before j
-        assert (o == 0.0) == ok, (i, j, vi[1:], vj[1:], o)
+        assert (o == 0.0) == ok, (i, j, vi, vj, o)
         zero += ok
         nonzero += not ok
     assert zero > 20 and nonzero > 20  # both cases were exercised
@@ -89,14 +90,14 @@ def test_successful_separation_is_feasible_in_execution_order(hand, gap) -> None
     sep, eng, objs, spent = _separator(hand, gap)
     p = eng.pad
     # every object piled near the origin corner: heavy overlaps
-    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    lay = Layout(sep.clamp(Placed(o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs))
     assert sep.losses(lay)[2] > 0
     limit = p + 150
     rng = np.random.default_rng(0)
     res, ok = sep.separate(lay, limit, rng, lambda: False, strikes=4, no_improve=20)
     assert ok
     assert sep.losses(res)[2] == 0
-    assert all(c0 + k.bbox[1] <= limit for k, _, c0 in res)
+    assert all(v.right <= limit for v in res)
     assert _accepted_in_order(eng, res)
     assert spent and sum(spent) > 0  # the work of every transform was charged
 
@@ -104,23 +105,23 @@ def test_successful_separation_is_feasible_in_execution_order(hand, gap) -> None
 def test_shrink_and_disrupt_stay_in_range() -> None:
     sep, eng, objs, _ = _separator(None, 0.0)
     p = eng.pad
-    lay = [sep.clamp((o.kernels[0], p + 20 * (i % 2) + 5, p + 30 * i)) for i, o in enumerate(objs)]
-    right = max(c0 + k.bbox[1] for k, _, c0 in lay)
+    lay = Layout(sep.clamp(Placed(o.kernels[0], p + 20 * (i % 2) + 5, p + 30 * i)) for i, o in enumerate(objs))
+    right = max(v.right for v in lay)
     rng = np.random.default_rng(3)
     for _ in range(20):
         limit = right - int(rng.integers(1, 20))
         out = sep.shrink(lay, limit, rng)
-        assert all(c0 + k.bbox[1] <= limit for k, _, c0 in out)
-        for (k, r0, c0), (k2, r2, c2) in zip(lay, out):
-            assert k2 is k and r2 == r0 and c2 <= c0  # only moved left
-            r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
-            assert c_lo <= c2 < c_hi
+        assert all(v.right <= limit for v in out)
+        for a, b in zip(lay, out):
+            assert b.kernel is a.kernel and b.r0 == a.r0 and b.c0 <= a.c0  # only moved left
+            r_lo, r_hi, c_lo, c_hi = eng.valid_range(a.kernel)
+            assert c_lo <= b.c0 < c_hi
         d = sep.disrupt(lay, rng)
         moved = [i for i, (a, b) in enumerate(zip(lay, d)) if a != b]
         assert len(moved) <= 2
-        for k, r0, c0 in d:
-            r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
-            assert r_lo <= r0 < r_hi and c_lo <= c0 < c_hi
+        for v in d:
+            r_lo, r_hi, c_lo, c_hi = eng.valid_range(v.kernel)
+            assert r_lo <= v.r0 < r_hi and c_lo <= v.c0 < c_hi
 
 
 def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
@@ -136,7 +137,7 @@ def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
     for j in sep.placeable:
         if j == i:
             continue
-        kj, rj, cj = lay[j]
+        kj, rj, cj = lay[j].kernel, lay[j].r0, lay[j].c0
         g = np.zeros(sep.eng.grid_shape, np.float32)
         w = sep.w.get((min(i, j), max(i, j)), 1.0)
         if sep.symmetric or sep.rank[j] < sep.rank[i]:
@@ -167,15 +168,16 @@ def test_local_move_is_the_best_position_in_its_window(hand, gap, notched) -> No
     overlapping = 0
     for trial in range(10):
         # piled in a corner, so every window holds overlaps
-        lay = [sep.clamp((o.kernels[int(rng.integers(len(o.kernels)))], p + int(rng.integers(0, 30)),
-                          p + int(rng.integers(0, 40)))) for o in objs]
+        lay = Layout(sep.clamp(Placed(o.kernels[int(rng.integers(len(o.kernels)))], p + int(rng.integers(0, 30)),
+                                      p + int(rng.integers(0, 40)))) for o in objs)
         i = trial % len(objs)
         sep.w = {(min(i, j), max(i, j)): 1.0 + 0.7 * j for j in range(len(objs)) if j != i}  # guided-search weights
-        k, r0, c0 = lay[i]
+        k, r0, c0 = lay[i].kernel, lay[i].r0, lay[i].c0
         limit = p + 140
         radius = 6
         n0 = len(spent)
-        k2, r2, c2 = sep.move_local(lay, i, limit, rng, radius)
+        moved = sep.move_local(lay, i, limit, rng, radius)
+        k2, r2, c2 = moved.kernel, moved.r0, moved.c0
         assert k2 is k and len(spent) > n0
         assert abs(r2 - r0) <= radius and abs(c2 - c0) <= radius and c2 + k.bbox[1] <= limit
         r_lo, r_hi, c_lo, c_hi = eng.valid_range(k)
@@ -185,9 +187,10 @@ def test_local_move_is_the_best_position_in_its_window(hand, gap, notched) -> No
         overlapping += best > 0.5
         assert _brute_score(sep, lay, i, k, r2, c2) == pytest.approx(best, abs=1e-3)
         # a window over the whole grid finds what the global (DFT) move finds
-        kg, rg, cg = sep.move(lay, i, limit, rng)
-        kl, rl, cl = sep.move_local(lay, i, limit, rng, 10**6)
-        assert _brute_score(sep, lay, i, kl, rl, cl) == pytest.approx(_brute_score(sep, lay, i, kg, rg, cg), abs=1e-3)
+        g = sep.move(lay, i, limit, rng)
+        loc = sep.move_local(lay, i, limit, rng, 10**6)
+        assert _brute_score(sep, lay, i, loc.kernel, loc.r0, loc.c0) == \
+            pytest.approx(_brute_score(sep, lay, i, g.kernel, g.r0, g.c0), abs=1e-3)
     assert overlapping >= 3  # windows where no position is free were part of it
 
 
@@ -199,11 +202,11 @@ def test_losses_after_moves_equal_a_fresh_separators(hand) -> None:
     sep, eng, objs, _ = _separator(hand, 2.0, tray)
     p = eng.pad
     rng = np.random.default_rng(5)
-    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    lay = Layout(sep.clamp(Placed(o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs))
     for step in range(40):
         i = int(rng.integers(len(objs)))
         k = objs[i].kernels[int(rng.integers(len(objs[i].kernels)))]
-        lay[i] = sep.clamp((k, lay[i][1] + int(rng.integers(-6, 7)), lay[i][2] + int(rng.integers(-6, 7))))
+        lay[i] = sep.clamp(Placed(k, lay[i].r0 + int(rng.integers(-6, 7)), lay[i].c0 + int(rng.integers(-6, 7))))
         sep.w = {key: 1.0 + 0.5 * (step % 3) for key in sep.losses(lay)[1]}  # weights as a separation grows them
         fresh, _, _, _ = _separator(hand, 2.0, tray)
         fresh.w = dict(sep.w)
@@ -215,7 +218,7 @@ def test_a_separation_starts_from_the_last_ones_weights_times_keep_w() -> None:
     times KEEP_W (those falling to 1 dropped), and a feasible layout leaves them as they start."""
     sep, eng, objs, _ = _separator(None, 0.0)
     p = eng.pad
-    lay = [sep.clamp((o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs)]
+    lay = Layout(sep.clamp(Placed(o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs))
     rounds = iter(range(60))
     # a limit too short for the objects' area: the separation cannot succeed; stopped after 60 checks
     _, ok = sep.separate(lay, p + 40, np.random.default_rng(1), lambda: next(rounds, None) is None)

@@ -26,11 +26,10 @@ import numpy as np
 
 from traypack.errors import BadInput
 from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.raster import Kernel
 from traypack.pack.separator import Separator
 from traypack.pack.tray import Tray
-
-Layout = list[tuple[Kernel, int, int] | None]
 
 #: Share of the time budget kept back from the search for the tray-grid phase (kernels, mapping, slide, checks).
 FINE_SHARE = 0.03
@@ -86,15 +85,11 @@ def to_fine(layout: Layout, coarse_pad: int, k: int, fine_pad: int) -> Layout:
     :func:`traypack.pack.raster.rasterise`) on the tray grid padded by ``fine_pad``: each object's tray-grid
     kernel (``Kernel.fine``) at the same pose (centroid x, y in mm and yaw), exactly. ``fine_pad`` must hold the
     tray-grid kernels (:func:`traypack.pack.planner.pad_for`)."""
-    out: Layout = []
-    for v in layout:
-        if v is None:
-            out.append(None)
-            continue
-        kc, r0, c0 = v
-        if kc.fine is None:
+    out = Layout.empty(len(layout))
+    for i, v in layout.placed():
+        if v.kernel.fine is None:
             raise ValueError("to_fine needs kernels pooled from the tray grid (rasterise(..., pool=k))")
-        out.append((kc.fine, k * (r0 - coarse_pad) + fine_pad, k * (c0 - coarse_pad) + fine_pad))
+        out[i] = Placed(v.kernel.fine, k * (v.r0 - coarse_pad) + fine_pad, k * (v.c0 - coarse_pad) + fine_pad)
     return out
 
 
@@ -108,11 +103,11 @@ def direct_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -
         v = layout[i]
         if v is None:
             continue
-        kern, r0, c0 = v
+        kern = v.kernel
         kh, kw = kern.shape
-        if r0 < 0 or c0 < 0 or r0 + kh > gh or c0 + kw > gw:
+        if v.r0 < 0 or v.c0 < 0 or v.r0 + kh > gh or v.c0 + kw > gw:
             return False
-        win = (slice(r0, r0 + kh), slice(c0, c0 + kw))
+        win = v.window
         if (engine.walls[win] & kern.core).any() or (objects[win] & kern.hit).any():
             return False
         objects[win] |= kern.core
@@ -127,8 +122,8 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
     off the earlier one's core, every core on the usable floor, every hit zone off the pre-occupied floor.
     Returns the new layout (padded cells of ``engine``) and the number of moves; a feasible layout stays
     feasible."""
-    lay = list(layout)
-    idx = [i for i, v in enumerate(lay) if v is not None]
+    lay = layout.copy()
+    idx = [i for i, _ in lay.placed()]
     if not idx:
         return lay, 0
     gh = engine.grid_shape[0]
@@ -145,8 +140,8 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
 
     xc, yr = SLIDE_COLS * k, SLIDE_ROWS * k
     # every object's canvas box (top row, left column, bottom, right; padded cells), kept as the objects move
-    box = np.array([[lay[i][1], lay[i][2], lay[i][1] + lay[i][0].shape[0], lay[i][2] + lay[i][0].shape[1]]  # type: ignore[index]
-                    for i in idx], dtype=np.int64)
+    box = np.array([[v.r0, v.c0, v.r0 + v.kernel.shape[0], v.c0 + v.kernel.shape[1]] for _, v in lay.placed()],
+                   dtype=np.int64)
     pos = {i: n for n, i in enumerate(idx)}
     # an object is tested again only when something moved within its window since its last test (the test would
     # otherwise see the same cells and find the same answer)
@@ -159,11 +154,12 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
     moves = 0
     for _ in range(SLIDE_PASSES):
         moved = 0
-        for i in sorted(idx, key=lambda j: (lay[j][2] + lay[j][0].bbox[0], j)):  # type: ignore[index]
+        for i in sorted(idx, key=lambda j: (lay.placement(j).left, j)):
             if not dirty[pos[i]]:
                 continue
             dirty[pos[i]] = False
-            kern, r0, c0 = lay[i]  # type: ignore[misc]
+            v = lay.placement(i)
+            kern, r0, c0 = v.kernel, v.r0, v.c0
             kh, kw = kern.shape
             ra, rb = max(0, r0 - yr), min(gh, r0 + kh + yr)
             ca, cb = max(0, c0 - xc), c0 + kw
@@ -176,7 +172,8 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
                 j = idx[int(n)]
                 if j == i:
                     continue
-                kj, rj, cj = lay[j]  # type: ignore[misc]
+                pj = lay.placement(j)
+                kj, rj, cj = pj.kernel, pj.r0, pj.c0
                 hj, wj = kj.shape
                 r_lo, r_hi, c_lo, c_hi = max(ra, rj), min(rb, rj + hj), max(ca, cj), min(cb, cj + wj)
                 src = (slice(r_lo - rj, r_hi - rj), slice(c_lo - cj, c_hi - cj))
@@ -193,7 +190,7 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
             nr, nc = rr + ra, cc + ca
             pick = int(np.lexsort((nr, np.abs(nr - r0), nc))[0])
             if nc[pick] < c0:
-                lay[i] = (kern, int(nr[pick]), int(nc[pick]))
+                lay[i] = Placed(kern, int(nr[pick]), int(nc[pick]))
                 touch(r0, c0, r0 + kh, c0 + kw)
                 box[pos[i]] = (nr[pick], nc[pick], nr[pick] + kh, nc[pick] + kw)
                 touch(int(nr[pick]), int(nc[pick]), int(nr[pick]) + kh, int(nc[pick]) + kw)
@@ -204,9 +201,9 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
     return lay, moves
 
 
-def right_edge(layout: Sequence[tuple[Kernel, int, int] | None]) -> int:
+def right_edge(layout: Layout) -> int:
     """The padded column one past the rightmost core cell of ``layout`` (0 when nothing is placed)."""
-    return max((c0 + kern.bbox[1] for v in layout if v is not None for kern, _, c0 in [v]), default=0)
+    return layout.right(0)
 
 
 def shorten(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], order: Sequence[int], k: int,
@@ -219,8 +216,8 @@ def shorten(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], ord
 
     Returns (the shortest feasible layout, attempts, attempts that succeeded, stopped by the clock). Every
     object keeps its kernel (yaw and sub-cell offset), so the slide's and the plan's kernels are the search's."""
-    feas = list(layout)
-    placeable = [i for i, v in enumerate(feas) if v is not None]
+    feas = layout.copy()
+    placeable = [i for i, _ in feas.placed()]
     if not placeable or work <= 0:
         return feas, 0, 0, False
     spent = [0.0]
@@ -232,7 +229,7 @@ def shorten(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], ord
         return spent[0] >= work or time.perf_counter() > deadline
 
     base = engine._padded(engine.tray.occupied_grid())
-    kernels = [[v[0]] if v is not None else [] for v in feas]
+    kernels = [[v.kernel] if v is not None else [] for v in feas]
     sep = Separator(engine, base, kernels, rank, placeable, charge, yaw_samples=0, local_p=1.0,
                     radius=SHORTEN_REACH * k)
     cells = float(engine.grid_shape[0] * engine.grid_shape[1])

@@ -67,9 +67,10 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
-from traypack.pack.fine import (FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
+from traypack.pack.fine import (FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_ok, search_factor, shorten, slide,
                                 to_fine)
 from traypack.pack.freespace import largest_free_rect
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.planner import (
     BuildState,
     EnginePool,
@@ -155,9 +156,6 @@ INSERT_WORK = 0.11
 #: The CLI's default search budget (s).
 DEFAULT_TIME_BUDGET_S = 1.0
 
-Layout = list[tuple[Kernel, int, int] | None]
-
-
 @dataclass
 class SearchStats:
     """What the search did (recorded in the plan's ``settings.optimiser``)."""
@@ -192,7 +190,7 @@ class _Search:
         self.pad = full.pad
         p = self.pad
         cols = tray.shape[1]
-        right = _right(start, p)
+        right = start.right(p)
         m_px = int(math.ceil(tray.margin_mm / tray.mm_per_px - 1e-9))
         complete = all(v is not None for o, v in zip(objs, start) if o.reason is None and o.kernels)
         crop_cols = min(cols, right - p + m_px) if complete else cols
@@ -245,7 +243,7 @@ class _Search:
         return max(c0, kw - c1, r0, kh - r1) <= self.pad
 
     # -- one insertion -----------------------------------------------------------------------------------------
-    def insert(self, layout: Layout, i: int, kernels: Sequence[Kernel], limit: int) -> tuple[Kernel, int, int] | None:
+    def insert(self, layout: Layout, i: int, kernels: Sequence[Kernel], limit: int) -> Placed | None:
         """Best position of object ``i`` among ``kernels`` with the rest of ``layout`` fixed, right edge
         (padded column, exclusive) at most ``limit``; the fast Compact score. None when nothing fits."""
         eng = self.engine
@@ -254,19 +252,18 @@ class _Search:
         earlier = self.base.copy()
         later_f = np.zeros(eng.grid_shape, dtype=bool)
         used_hi = self.pad
-        for j, v in enumerate(layout):
-            if v is None or j == i:
+        for j, v in layout.placed():
+            if j == i:
                 continue
-            k, r0, c0 = v
-            kh, kw = k.shape
-            cores[r0 : r0 + kh, c0 : c0 + kw] |= k.core
-            used_hi = max(used_hi, c0 + k.bbox[1])
+            k, win = v.kernel, v.window
+            cores[win] |= k.core
+            used_hi = max(used_hi, v.right)
             if self.rank[j] < self.rank[i]:
-                earlier[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+                earlier[win] |= k.core
             else:
                 later = True
                 if k.fingers is not None:
-                    later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
+                    later_f[win] |= k.fingers
         if later:
             eng.set_state(cores, earlier=earlier, later_fingers=later_f)
             self.work += 3 * INSERT_WORK * self.cell_cost
@@ -325,7 +322,7 @@ class _Search:
                 best = (s, k, int(r0s[rr]), int(c0s[cc]))
         if best is None:
             return None
-        return best[1], best[2], best[3]
+        return Placed(best[1], best[2], best[3])
 
 
 CONTACT_KERNELS = 4  # kernels per insertion whose contact map is computed (those reaching the shortest lengths)
@@ -352,20 +349,20 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
     def out_of_work() -> bool:
         return search.work >= budget or time.perf_counter() - t_start > cap
 
-    feas = list(start)
-    length = _right(feas, pad)
+    feas = start.copy()
+    length = feas.right(pad)
     fails = 0
     while not out_of_work():
         stats.moves += 1
         target = length - 1
         src = sep.disrupt(feas, rng) if fails and rng.random() < DISRUPT_P else feas
         trial = sep.shrink(src, target, rng)
-        if _right(trial, pad) > target:
+        if trial.right(pad) > target:
             break  # an object cannot move left of the target at all: no shorter layout exists
         search.work += search.cell_cost  # every attempt costs work, so the loop always ends
         res, ok = sep.separate(trial, target, rng, out_of_work)
-        if ok and _right(res, pad) <= target and _exact_ok(full, res, order):
-            feas, length = res, _right(res, pad)
+        if ok and res.right(pad) <= target and _exact_ok(full, res, order):
+            feas, length = res, res.right(pad)
             stats.improvements += 1
         else:
             fails += 1
@@ -488,24 +485,14 @@ def _coarser_yaws(objs: Sequence[ObjectKernels]) -> list[ObjectKernels]:
     return out
 
 
-def _right(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> int:
-    """Padded column one past the rightmost core cell of the layout (``pad`` when empty)."""
-    return right_edge(layout) if any(v is not None for v in layout) else pad
-
-
-def _proxy(layout: Sequence[tuple[Kernel, int, int] | None], pad: int) -> float:
+def _proxy(layout: Layout, pad: int) -> float:
     """Secondary search score: sum of squared right edges (cells from the origin side)."""
-    return float(sum((c0 + k.bbox[1] - pad) ** 2 for v in layout if v is not None for k, _, c0 in [v]))
+    return float(sum((v.right - pad) ** 2 for _, v in layout.placed()))
 
 
 def _free_area(engine: FeasibilityEngine, layout: Layout) -> float:
     """Largest free rectangle (cells) of the full tray with ``layout``'s cores drawn."""
-    g = np.zeros(engine.grid_shape, dtype=bool)
-    for v in layout:
-        if v is not None:
-            k, r0, c0 = v
-            kh, kw = k.shape
-            g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+    g = layout.draw(engine.grid_shape)
     p = engine.pad
     rows, cols = engine.tray.shape
     free = engine.tray.usable() & ~g[p : p + rows, p : p + cols] & ~engine.tray.occupied_grid()
@@ -518,19 +505,17 @@ def _exact_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -
     tray = engine.tray
     objects = engine._padded(tray.occupied_grid())
     if engine.pad < max((max(k.bbox[0], k.shape[1] - k.bbox[1], k.bbox[2], k.shape[0] - k.bbox[3])
-                         for v in layout if v is not None for k, _, _ in [v]), default=0):
+                         for k in (v.kernel for _, v in layout.placed())), default=0):
         return False
     for i in order:
         v = layout[i]
         if v is None:
             continue
-        k, r0, c0 = v
         engine.set_state(objects)
-        if not engine.fits_at(k, r0, c0):
+        if not engine.fits_at(v.kernel, v.r0, v.c0):
             return False
-        kh, kw = k.shape
         objects = objects.copy()
-        objects[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+        objects[v.window] |= v.kernel.core
     return True
 
 
@@ -603,7 +588,7 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
     # object), so the start is never worse than plan_objects' layout
     engine0 = FeasibilityEngine(tray, pad0)
     best_key: tuple[float, ...] | None = None
-    start0: Layout = []
+    start0 = Layout()
     pool0 = EnginePool(engine0)
     best_build: list[int] = []
     for build in construction_orders(footprints, order, settings):
@@ -627,19 +612,19 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
     extra_pad = 2  # room for the sub-cell / finer-yaw kernel variants of refine moves
     pad = pad0 + extra_pad
     full = FeasibilityEngine(tray, pad)
-    start: Layout = [None if v is None else (v[0], v[1] + extra_pad, v[2] + extra_pad) for v in start0]
+    start = Layout(None if v is None else v.at(v.r0 + extra_pad, v.c0 + extra_pad) for v in start0)
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
     placeable = [i for i, o in enumerate(objs) if o.reason is None and o.kernels]
-    best = list(start)
+    best = start.copy()
     if placeable and len(placeable) > 0:
         search = _Search(footprints, tray, settings, objs, rank, full, start, rng)
         search.work = order_work
         budget = time_budget_s * WORK_PER_SECOND
         cap = wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0
-        cur = list(start)
-        cur_missing = sum(1 for i in placeable if cur[i] is None)
-        cur_len = _right(cur, pad)
+        cur = start.copy()
+        cur_missing = cur.missing(placeable)
+        cur_len = cur.right(pad)
         cur_proxy = _proxy(cur, pad)
         best_missing = cur_missing
         best_proxy = cur_proxy
@@ -654,7 +639,7 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
             thresh = temp0 * (1.0 - frac)
             u = rng.random()
             missing_now = [i for i in placeable if cur[i] is None]
-            cand = list(cur)
+            cand = cur.copy()
             if missing_now:
                 kind = "repair"
                 limit = pad + search.crop_cols
@@ -665,12 +650,12 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
             elif u < 0.45:
                 kind = "compress"
                 limit = cur_len - 1
-                ruin = [i for i in placeable if cur[i] is not None and cur[i][2] + cur[i][0].bbox[1] > limit]  # type: ignore[index]
+                ruin = [i for i in placeable if (v := cur[i]) is not None and v.right > limit]
                 others = [i for i in placeable if i not in ruin]
                 if others:
                     extra_n = int(rng.integers(0, min(3, len(others)) + 1))
                     if extra_n:
-                        w = np.array([float(cur[i][2] + cur[i][0].bbox[1]) for i in others])  # type: ignore[index]
+                        w = np.array([float(cur.placement(i).right) for i in others])
                         w = w / w.sum()
                         ruin += [int(x) for x in rng.choice(others, size=extra_n, replace=False, p=w)]
             elif u < 0.85 or len(placeable) == 1:
@@ -699,15 +684,15 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
                 cand[i] = v
             if not ok and kind != "repair":
                 continue
-            c_missing = sum(1 for i in placeable if cand[i] is None)
-            c_len = _right(cand, pad)
+            c_missing = cand.missing(placeable)
+            c_len = cand.right(pad)
             c_proxy = _proxy(cand, pad)
             accept = (c_missing, c_len) < (cur_missing, cur_len) or (
                 (c_missing, c_len) == (cur_missing, cur_len) and c_proxy <= cur_proxy * (1.0 + thresh))
             if not accept:
                 continue
             cur, cur_missing, cur_len, cur_proxy = cand, c_missing, c_len, c_proxy
-            b_len = _right(best, pad)
+            b_len = best.right(pad)
             better = (c_missing, c_len) < (best_missing, b_len) or (
                 (c_missing, c_len) == (best_missing, b_len) and c_proxy < best_proxy)
             if not better:
@@ -715,7 +700,7 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
             if not _exact_ok(full, cand, order):
                 stats.rejected_by_check += 1
                 continue
-            best, best_missing, best_proxy = list(cand), c_missing, c_proxy
+            best, best_missing, best_proxy = cand.copy(), c_missing, c_proxy
             stats.improvements += 1
         if not best_missing and stats.stopped_by == "work":
             best = _reduce_length(search, placeable, best, budget, full, order, rng, stats, t_start, cap)
@@ -748,7 +733,7 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
     info = _info(r.stats, time_budget_s, seed)
     opt = info["optimiser"]
     opt["search_res_mm"] = k * res
-    opt["search_used_length_mm"] = float(max(_right(r.best, r.full.pad) - r.full.pad, 0)) * k * res
+    opt["search_used_length_mm"] = float(max(r.best.right(r.full.pad) - r.full.pad, 0)) * k * res
 
     def fallback(why: str) -> Plan:  # never expected: the constructive plan on the tray's grid
         plan = plan_objects(footprints, tray, settings)
@@ -756,17 +741,17 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
         plan.settings.update(info)
         return plan
 
-    pad = pad_for([v[0].fine for v in r.best if v is not None and v[0].fine is not None])
+    pad = pad_for([v.kernel.fine for _, v in r.best.placed() if v.kernel.fine is not None])
     start = to_fine(r.best, r.full.pad, k, pad)
     full = FeasibilityEngine(tray, pad)
     if not direct_ok(full, start, r.order):
         return fallback("the search's layout is not feasible on the tray's grid")
-    opt["mapped_used_length_mm"] = float(max(_right(start, pad) - pad, 0)) * res  # before the slide
+    opt["mapped_used_length_mm"] = float(max(start.right(pad) - pad, 0)) * res  # before the slide
     rank = {i: n for n, i in enumerate(r.order)}
     best, moves = slide(full, start, rank, k)
     if not direct_ok(full, best, r.order):  # never expected: the slide keeps feasibility
         best, moves = start, 0
-    opt["slid_used_length_mm"] = float(max(_right(best, pad) - pad, 0)) * res
+    opt["slid_used_length_mm"] = float(max(best.right(pad) - pad, 0)) * res
     short, attempts, done, clock = shorten(full, best, rank, r.order, k,
                                            SHORTEN_SHARE * time_budget_s * WORK_PER_SECOND,
                                            np.random.default_rng((seed, 1)), t0 + cap)
@@ -788,13 +773,13 @@ def _two_level(footprints: Sequence[Footprint], tray: Tray, settings: PackSettin
     return fallback("the independent check refused the search's layout")
 
 
-def _kernel_choice(search: _Search, objs: Sequence[ObjectKernels], i: int, current: tuple[Kernel, int, int] | None,
+def _kernel_choice(search: _Search, objs: Sequence[ObjectKernels], i: int, current: Placed | None,
                    kind: str, rng: np.random.Generator) -> list[Kernel]:
     """Kernels to try for object ``i`` in one move: a random subset of its yaws (always with its current
     kernel); for a refine move, its current yaw perturbed by a few degrees at sub-cell offsets."""
     base = objs[i].kernels
     if kind == "refine" and current is not None:
-        k0 = current[0]
+        k0 = current.kernel
         out = [k0]
         for _ in range(4):
             dyaw = float(rng.choice([-7.5, -5.0, -2.5, 2.5, 5.0, 7.5, 0.0]))
@@ -811,6 +796,6 @@ def _kernel_choice(search: _Search, objs: Sequence[ObjectKernels], i: int, curre
     else:
         idx = rng.choice(len(base), size=n, replace=False)
         out = [base[int(j)] for j in sorted(idx)]
-    if current is not None and all(k is not current[0] for k in out):
-        out.append(current[0])
+    if current is not None and all(k is not current.kernel for k in out):
+        out.append(current.kernel)
     return out

@@ -25,6 +25,7 @@ from traypack.pack.coarse import CoarseBound
 from traypack.pack.feasibility import Feasible, FeasibilityEngine
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.hand import HSR, Hand
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.raster import Kernel, rasterise, yaws
 from traypack.pack.strategies import STRATEGIES, Choice, Compact, PackState, bottom_left, first_fit
 from traypack.pack.tray import Tray
@@ -216,7 +217,7 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
         builds = construction_orders(footprints, order, settings)
     else:
         builds = [order]
-    best: tuple[tuple[float, ...], list[tuple[Kernel, int, int] | None]] | None = None
+    best: tuple[tuple[float, ...], Layout] | None = None
     for build in builds:
         choose = {"first-fit": first_fit, "bottom-left": bottom_left, "compact": Compact()}[settings.strategy]
         layout = construct(objs, build, rank, pool if settings.strategy == "compact" else engine, choose)
@@ -236,16 +237,13 @@ def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
     return plan
 
 
-Layout = list[tuple[Kernel, int, int] | None]
-
-
 def layout_to_plan(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings, objs: Sequence[ObjectKernels],
-                   order: Sequence[int], engine: FeasibilityEngine, layout: Sequence[tuple[Kernel, int, int] | None],
+                   order: Sequence[int], engine: FeasibilityEngine, layout: Layout,
                    timing_ms: dict[str, Any], extra_settings: dict[str, Any] | None = None) -> Plan:
-    """A :class:`Plan` from a layout (per object index: kernel and padded top-left cell, or None), executed in
-    ``order``: placements with steps, reasons for the unplaced, metrics."""
+    """A :class:`Plan` from a layout (padded cells of ``engine``), executed in ``order``: placements with steps,
+    reasons for the unplaced, metrics."""
     placements: list[Placement | None] = [None] * len(footprints)
-    drawn: list[tuple[Kernel, int, int]] = []
+    drawn: list[Placed] = []
     step = 0
     for i in order:
         o = objs[i]
@@ -260,9 +258,9 @@ def layout_to_plan(footprints: Sequence[Footprint], tray: Tray, settings: PackSe
                 why += " (with the hand's finger clearance)"
             placements[i] = _unplaced(fp, why)
             continue
-        k, r0, c0 = cell
-        drawn.append((k, r0, c0))
-        x, y = engine.pose_mm(k, r0, c0)
+        k = cell.kernel
+        drawn.append(cell)
+        x, y = engine.pose_mm(k, cell.r0, cell.c0)
         placements[i] = Placement(
             name=fp.name, step=step, placed=True, reason=None, x_mm=round(x, 4), y_mm=round(y, 4),
             yaw_deg=round(k.yaw_deg % 360.0, 6), height_mm=fp.height_mm, mask_sha256=fp.mask_sha256(),
@@ -328,7 +326,7 @@ class BuildState:
     """What :func:`construct` has built after a prefix of its building order (to resume from)."""
 
     prefix: tuple[int, ...]
-    layout: list[tuple[Kernel, int, int] | None]
+    layout: Layout
     cores: np.ndarray
     used_hi: int
     placed: list[int]
@@ -336,7 +334,7 @@ class BuildState:
 
 def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[int, int],
               engine: FeasibilityEngine | EnginePool, choose: Any, resume: BuildState | None = None,
-              states: list[BuildState] | None = None) -> list[tuple[Kernel, int, int] | None]:
+              states: list[BuildState] | None = None) -> Layout:
     """Place the objects in ``build`` order; ``rank[i]`` is object i's execution step.
 
     With an :class:`EnginePool` and the :class:`Compact` strategy each step first bounds every yaw's reach on
@@ -349,28 +347,28 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
     taken from it instead of being recomputed (the result is the same). ``states``: when given, the state after
     every step is appended to it (for later calls to resume from).
 
-    Returns, per object index, its (kernel, padded r0, padded c0), or None where it found no position.
+    Returns the layout (padded cells of the full tray's engine); None for the objects with no position.
     """
     pool = engine if isinstance(engine, EnginePool) else None
     full = pool.full if pool else engine
     assert isinstance(full, FeasibilityEngine)
     tray = full.tray
     base = full._padded(tray.occupied_grid())
-    layout: list[tuple[Kernel, int, int] | None] = [None] * len(objs)
+    layout = Layout.empty(len(objs))
     cores = np.zeros(full.grid_shape, dtype=bool)
     used_hi = full.pad
     placed: list[int] = []
     start = 0
     if resume is not None:
         assert tuple(build[: len(resume.prefix)]) == resume.prefix, "resume from a prefix of this building order"
-        layout, cores, used_hi, placed = list(resume.layout), resume.cores.copy(), resume.used_hi, list(resume.placed)
+        layout, cores, used_hi, placed = resume.layout.copy(), resume.cores.copy(), resume.used_hi, list(resume.placed)
         start = len(resume.prefix)
     tol = getattr(choose, "tol_px", None)
     for step, i in enumerate(build):
         if step < start:
             continue
         if states is not None and step > start:
-            states.append(BuildState(tuple(build[:step]), list(layout), cores.copy(), used_hi, list(placed)))
+            states.append(BuildState(tuple(build[:step]), layout.copy(), cores.copy(), used_hi, list(placed)))
         o = objs[i]
         if o.reason or not o.kernels:
             continue
@@ -380,12 +378,11 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
             earlier_g = base.copy()
             later_f = np.zeros(full.grid_shape, dtype=bool)
             for j in placed:
-                k, r0, c0 = layout[j]  # type: ignore[misc]
-                kh, kw = k.shape
+                v = layout.placement(j)
                 if rank[j] < rank[i]:
-                    earlier_g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
-                elif k.fingers is not None:
-                    later_f[r0 : r0 + kh, c0 : c0 + kw] |= k.fingers
+                    earlier_g[v.window] |= v.kernel.core
+                elif v.kernel.fingers is not None:
+                    later_f[v.window] |= v.kernel.fingers
         choice: Choice | None = None
         bounds = None
         if pool is not None and tol is not None:
@@ -422,7 +419,7 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
         kh, kw = k.shape
         cores[r0 : r0 + kh, c0 : c0 + kw] |= k.core
         used_hi = max(used_hi, c0 + k.bbox[1])
-        layout[i] = (k, r0, c0)
+        layout[i] = Placed(k, r0, c0)
         placed.append(i)
     return layout
 
@@ -448,11 +445,9 @@ def _pruned_queries(eng: FeasibilityEngine, kernels: Sequence[Kernel], bounds: S
     return [got[j] for j in sorted(got)]
 
 
-def layout_key(engine: FeasibilityEngine, layout: Sequence[tuple[Kernel, int, int] | None]) -> tuple[float, ...]:
-    """Objective (smaller is better): objects left out, then used length, then minus the largest free rectangle."""
-    missing = sum(1 for v in layout if v is None)
-    right = max((c0 + k.bbox[1] for v in layout if v is not None for k, _, c0 in [v]), default=engine.pad)
-    return (float(missing), float(right))
+def layout_key(engine: FeasibilityEngine, layout: Layout) -> tuple[float, ...]:
+    """The search's objective (smaller is better): objects left out, then used length (padded column)."""
+    return (float(layout.missing()), float(layout.right(engine.pad)))
 
 
 def _unplaced(fp: Footprint, reason: str) -> Placement:
@@ -460,12 +455,11 @@ def _unplaced(fp: Footprint, reason: str) -> Placement:
                      height_mm=fp.height_mm, mask_sha256=fp.mask_sha256())
 
 
-def _placed_grid(engine: FeasibilityEngine, drawn: Sequence[tuple[Kernel, int, int]]) -> np.ndarray:
+def _placed_grid(engine: FeasibilityEngine, drawn: Sequence[Placed]) -> np.ndarray:
     """Bool tray grid (rows, cols) of the placed objects' cores (without pre-occupied cells)."""
     g = np.zeros(engine.grid_shape, dtype=bool)
-    for k, r0, c0 in drawn:
-        kh, kw = k.shape
-        g[r0 : r0 + kh, c0 : c0 + kw] |= k.core
+    for v in drawn:
+        g[v.window] |= v.kernel.core
     p = engine.pad
     rows, cols = engine.tray.shape
     return g[p : p + rows, p : p + cols]

@@ -1,7 +1,7 @@
 """Strip-length reduction by overlap minimisation on the raster: sparrow's separation, with DFT moves.
 
-A layout here is a list with one ``(kernel, r0, c0)`` per object (padded grid coordinates of the kernel's
-top-left cell, see :mod:`traypack.pack.feasibility`), or None for an object that is not placed.
+A layout here is a :class:`traypack.pack.layout.Layout` on the engine's padded grid (see
+:mod:`traypack.pack.feasibility`).
 
 The separator shrinks the strip (a column limit along x, exclusive, padded), lets the objects overlap, and then
 removes the overlaps by moving colliding objects one at a time to their least weighted-overlap position. One
@@ -24,10 +24,9 @@ import cv2
 import numpy as np
 
 from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.raster import Kernel
 from traypack.pack.spectra import KernelSpectra, real_spectrum
-
-Layout = list[tuple[Kernel, int, int] | None]
 
 BIG = 1.0e4  #: overlap weight of pre-occupied cells and walls: never traded against objects
 DEPTH_SLOPE = 0.25  #: extra overlap weight per cell of depth inside the stationary object's core
@@ -75,12 +74,6 @@ LOCAL_FIXED = 3.3e4
 LOCAL_PER_OBJECT = 670.0
 
 
-def _same_place(a: tuple[Kernel, int, int], b: tuple[Kernel, int, int]) -> bool:
-    """Whether two placements are the same kernel object at the same cell (kernels compared by identity: their
-    dataclass equality would compare arrays)."""
-    return a[0] is b[0] and a[1] == b[1] and a[2] == b[2]
-
-
 def depth_weights(core: np.ndarray) -> np.ndarray:
     """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped.
 
@@ -123,8 +116,8 @@ class Separator:
         self.w: dict[tuple[int, int], float] = {}
         # the last overlap computed per pair and per object's pre-occupied cells, with the placements it is for
         # (kernels held by reference, so an entry never matches a different kernel)
-        self._pair_cache: dict[tuple[int, int], tuple[tuple[Kernel, int, int], tuple[Kernel, int, int], float]] = {}
-        self._base_cache: dict[int, tuple[tuple[Kernel, int, int], int]] = {}
+        self._pair_cache: dict[tuple[int, int], tuple[Placed, Placed, float]] = {}
+        self._base_cache: dict[int, tuple[Placed, int]] = {}
         self._specs = KernelSpectra(engine.dft_shape)
         self._depth_specs: dict[int, np.ndarray] = {}  # by kernel identity; the kernels are kept in _keep
         self._depth: dict[int, np.ndarray] = {}
@@ -170,8 +163,9 @@ class Separator:
         return self._pair(lay, i, j) if self.rank[i] < self.rank[j] else self._pair(lay, j, i)
 
     def _pair(self, lay: Layout, e: int, l: int) -> float:
-        ke, re, ce = lay[e]  # type: ignore[misc]
-        kl, rl, cl = lay[l]  # type: ignore[misc]
+        pe, pl = lay.placement(e), lay.placement(l)
+        ke, re, ce = pe.kernel, pe.r0, pe.c0
+        kl, rl, cl = pl.kernel, pl.r0, pl.c0
         (he, we), (hl, wl) = ke.shape, kl.shape
         r0, r1 = max(re, rl), min(re + he, rl + hl)
         c0, c1 = max(ce, cl), min(ce + we, cl + wl)
@@ -183,10 +177,9 @@ class Separator:
         d = self.depth(ke)[r0 - re : r1 - re, c0 - ce : c1 - ce]
         return float(d[hit].sum())
 
-    def base_overlap(self, v: tuple[Kernel, int, int]) -> int:
-        k, r0, c0 = v
-        kh, kw = k.shape
-        return int(np.count_nonzero(self.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
+    def base_overlap(self, v: Placed) -> int:
+        """Pre-occupied cells under placement ``v``'s hit zone."""
+        return int(np.count_nonzero(self.base[v.window] & v.kernel.hit))
 
     def losses(self, lay: Layout) -> tuple[dict[int, float], dict[tuple[int, int], float], float]:
         """Per-object weighted loss, the overlapping pairs (depth-weighted overlap) and the unweighted total."""
@@ -198,10 +191,9 @@ class Separator:
                 & (c0[:, None] < c1[None, :]) & (c0[None, :] < c1[:, None]))
         pc, bc = self._pair_cache, self._base_cache
         for a, i in enumerate(self.placeable):
-            vi = lay[i]
-            assert vi is not None
+            vi = lay.placement(i)
             e = bc.get(i)
-            if e is not None and _same_place(e[0], vi):
+            if e is not None and e[0] == vi:
                 b = e[1]
             else:
                 b = self.base_overlap(vi)
@@ -211,11 +203,10 @@ class Separator:
                 total += BIG * b
             for jj in np.flatnonzero(meet[a, a + 1 :]):  # only the pairs whose kernel boxes meet can overlap
                 j = self.placeable[a + 1 + int(jj)]
-                vj = lay[j]
-                assert vj is not None
+                vj = lay.placement(j)
                 # a pair's overlap is recomputed only when one of the two moved (most stay put in a round)
                 f = pc.get((i, j))
-                if f is not None and _same_place(f[0], vi) and _same_place(f[1], vj):
+                if f is not None and f[0] == vi and f[1] == vj:
                     o = f[2]
                 else:
                     o = self.pair(lay, i, j)
@@ -232,16 +223,17 @@ class Separator:
     def _boxes(lay: Layout, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Grid boxes of the kernels of objects ``idx`` in ``lay``: int64 arrays (len(idx),) of their first row,
         end row, first column and end column (half-open)."""
-        vs = [lay[i] for i in idx]
-        b = np.array([(v[1], v[2], v[0].shape[0], v[0].shape[1]) for v in vs], dtype=np.int64)  # type: ignore[index]
+        vs = [lay.placement(i) for i in idx]
+        b = np.array([(v.r0, v.c0, v.kernel.shape[0], v.kernel.shape[1]) for v in vs], dtype=np.int64)
         b = b.reshape(-1, 4)
         return b[:, 0], b[:, 0] + b[:, 2], b[:, 1], b[:, 1] + b[:, 3]
 
-    def _candidates(self, cur: tuple[Kernel, int, int], i: int, rng: np.random.Generator) -> list[Kernel]:
+    def _candidates(self, cur: Placed, i: int, rng: np.random.Generator) -> list[Kernel]:
         """Kernels a move of object ``i`` tries: its current one and ``yaw_samples`` random others."""
         base = self.kernels[i]
         n = min(self.yaw_samples, len(base))
-        return [cur[0]] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not cur[0]]
+        k0 = cur.kernel
+        return [k0] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not k0]
 
     @staticmethod
     def _least(cost: np.ndarray, k: Kernel, r_lo: int, c_lo: int) -> tuple[float, int, int]:
@@ -272,7 +264,8 @@ class Separator:
             j = self.placeable[int(jj)]
             if j == i:
                 continue
-            kj, rj, cj = lay[j]  # type: ignore[misc]
+            pj = lay.placement(j)
+            kj, rj, cj = pj.kernel, pj.r0, pj.c0
             hj, wj = kj.shape
             a0, a1, b0, b1 = max(R0, rj), min(R1, rj + hj), max(C0, cj), min(C1, cj + wj)
             if a1 <= a0 or b1 <= b0:
@@ -289,7 +282,7 @@ class Separator:
         return ge, gl
 
     # -- one move ----------------------------------------------------------------------------------------------
-    def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> tuple[Kernel, int, int]:
+    def move(self, lay: Layout, i: int, limit: int, rng: np.random.Generator) -> Placed:
         """Object ``i``'s least weighted-overlap position with its right edge at most ``limit`` (padded column,
         exclusive): every position, at its current yaw and ``yaw_samples`` random others."""
         eng = self.eng
@@ -298,8 +291,7 @@ class Separator:
         se = real_spectrum(ge, eng.dft_shape)
         sl = None if gl is None else real_spectrum(gl, eng.dft_shape)
         self.charge((1 if gl is None else 2) * self.cell_cost)
-        cur = lay[i]
-        assert cur is not None
+        cur = lay.placement(i)
         best: tuple[float, Kernel, int, int] | None = None
         for k in self._candidates(cur, i, rng):
             rng_ = eng.valid_range(k)
@@ -321,18 +313,17 @@ class Separator:
                 best = (v, k, r, c)
         if best is None:
             return cur
-        return best[1], int(best[2]), int(best[3])
+        return Placed(best[1], int(best[2]), int(best[3]))
 
     def move_local(self, lay: Layout, i: int, limit: int, rng: np.random.Generator,
-                   radius: int) -> tuple[Kernel, int, int]:
+                   radius: int) -> Placed:
         """Like :meth:`move`, over the positions within ``radius`` cells of the object's current one (its
         centroid kept for another yaw): the weighted overlap of one window of the grid around it (the other
         objects drawn into it once), by direct correlation (``cv2.matchTemplate``) instead of a DFT of the
         whole grid."""
         eng = self.eng
-        cur = lay[i]
-        assert cur is not None
-        k0, r0, c0 = cur
+        cur = lay.placement(i)
+        k0, r0, c0 = cur.kernel, cur.r0, cur.c0
         spans = []  # (kernel, r_lo, r_hi, c_lo, c_hi): top-left positions of each candidate
         for k in self._candidates(cur, i, rng):
             rng_ = eng.valid_range(k)
@@ -370,7 +361,7 @@ class Separator:
             if best is None or v < best[0]:
                 best = (v, k, r, c)
         assert best is not None
-        return best[1], int(best[2]), int(best[3])
+        return Placed(best[1], int(best[2]), int(best[3]))
 
     def _depth_spec(self, k: Kernel) -> np.ndarray:
         """Spectrum of kernel ``k``'s depth weights (the cached :meth:`depth`), computed once."""
@@ -389,9 +380,9 @@ class Separator:
         no_improve = NO_IMPROVE if no_improve is None else no_improve
         self.w = {key: w * KEEP_W for key, w in self.w.items() if w * KEEP_W > 1.0}
         _, _, total = self.losses(lay)
-        best, best_total = list(lay), total
+        best, best_total = lay.copy(), total
         for _ in range(strikes):
-            lay = list(best)
+            lay = best.copy()
             per, _, _ = self.losses(lay)
             stall = 0
             strike_best = best_total
@@ -417,7 +408,7 @@ class Separator:
                 if total < strike_best:
                     strike_best, stall = total, 0
                     if total < best_total:
-                        best, best_total = list(lay), total
+                        best, best_total = lay.copy(), total
                 else:
                     stall += 1
         return best, best_total == 0
@@ -426,15 +417,16 @@ class Separator:
         """Move the layout under ``limit``: cut the strip at a random column; objects starting right of the
         cut shift left by the amount removed, objects still past ``limit`` are pushed left just inside it
         (overlaps appear, to be separated)."""
-        out = list(lay)
-        right = max(c0 + k.bbox[1] for v in lay if v is not None for k, _, c0 in [v])
+        out = lay.copy()
+        right = max(v.right for _, v in lay.placed())
         delta = right - limit
         if delta <= 0:
             return out
-        lefts = [lay[i][2] + lay[i][0].bbox[0] for i in self.placeable]  # type: ignore[index]
+        lefts = [lay.placement(i).left for i in self.placeable]
         cut = int(rng.integers(min(lefts), right))
         for i in self.placeable:
-            k, r0, c0 = out[i]  # type: ignore[misc]
+            v = out.placement(i)
+            k, r0, c0 = v.kernel, v.r0, v.c0
             if c0 + k.bbox[0] >= cut:
                 c0 -= delta
             over = c0 + k.bbox[1] - limit
@@ -443,28 +435,26 @@ class Separator:
             rng_ = self.eng.valid_range(k)
             if rng_ is not None:
                 c0 = max(c0, rng_[2])
-            out[i] = (k, r0, c0)
+            out[i] = Placed(k, r0, c0)
         return out
 
-
-    def clamp(self, v: tuple[Kernel, int, int]) -> tuple[Kernel, int, int]:
+    def clamp(self, v: Placed) -> Placed:
         """Kernel placement moved into the engine's valid range (inside the grid and the floor's box)."""
-        k, r0, c0 = v
-        rng_ = self.eng.valid_range(k)
+        rng_ = self.eng.valid_range(v.kernel)
         if rng_ is None:
             return v
         r_lo, r_hi, c_lo, c_hi = rng_
-        return k, min(max(r0, r_lo), r_hi - 1), min(max(c0, c_lo), c_hi - 1)
+        return v.at(min(max(v.r0, r_lo), r_hi - 1), min(max(v.c0, c_lo), c_hi - 1))
 
     def disrupt(self, lay: Layout, rng: np.random.Generator) -> Layout:
         """Swap two objects' places (their centroids exchange positions, rounded to whole cells): a new start
         for a separation that failed from the same layout (sparrow's disruption)."""
-        out = list(lay)
+        out = lay.copy()
         if len(self.placeable) < 2:
             return out
         a, b = (int(x) for x in rng.choice(self.placeable, size=2, replace=False))
-        ka, ra, ca = out[a]  # type: ignore[misc]
-        kb, rb, cb = out[b]  # type: ignore[misc]
-        out[a] = self.clamp((ka, int(round(rb + kb.cy - ka.cy)), int(round(cb + kb.cx - ka.cx))))
-        out[b] = self.clamp((kb, int(round(ra + ka.cy - kb.cy)), int(round(ca + ka.cx - kb.cx))))
+        pa, pb = out.placement(a), out.placement(b)
+        ka, kb = pa.kernel, pb.kernel
+        out[a] = self.clamp(pa.at(int(round(pb.r0 + kb.cy - ka.cy)), int(round(pb.c0 + kb.cx - ka.cx))))
+        out[b] = self.clamp(pb.at(int(round(pa.r0 + ka.cy - kb.cy)), int(round(pa.c0 + ka.cx - kb.cx))))
         return out
