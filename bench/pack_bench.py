@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ycb_data import load_ycb  # noqa: E402
 from traypack.pack import HSR, PackSettings, Tray, plan_objects  # noqa: E402
 from traypack.pack.feasibility import FeasibilityEngine, naive_feasible  # noqa: E402
-from traypack.pack.planner import pad_for  # noqa: E402
+from traypack.pack.kernels import pad_for  # noqa: E402
 from traypack.pack.raster import rasterise  # noqa: E402
 
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can",

@@ -15,7 +15,7 @@ from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_tray_size
 from traypack.pack.fine import search_factor
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
-from traypack.pack.planner import DEFAULT_GAP_MM
+from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
 from traypack.pack.risk import DEFAULT_TRIALS, plan_risk
 from traypack.pack.robot import resolve_robot
@@ -136,9 +136,9 @@ def pack(
     if not 1 <= workers <= MAX_WORKERS:
         raise BadInput(f"--workers must be 1..{MAX_WORKERS}, got {workers}", "pass e.g. --workers 2 (one per idle core)")
     if engine == "sparrow":
-        from traypack.pack.sparrow import _spyrrow
+        from traypack.pack.sparrow import require_spyrrow
 
-        _spyrrow()
+        require_spyrrow()
         if strategy != "compact":
             raise BadInput("--engine sparrow replaces the strategy", "drop --strategy or use --engine native")
     requested = list(names or [])

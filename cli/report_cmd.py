@@ -97,7 +97,7 @@ def report(
     experiment I (--compare), experiment II (--actual), robustness (--shift-sigma-mm)."""
     from traypack.objects_file import read_objects_file
     from traypack.pack import PackSettings, Tray, parse_hand, parse_tray_size
-    from traypack.pack.planner import DEFAULT_GAP_MM
+    from traypack.pack.settings import DEFAULT_GAP_MM
     from traypack.report.build import Report
     from traypack.report.compare import compare as run_compare
     from traypack.report.compare import table_text

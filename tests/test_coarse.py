@@ -10,9 +10,11 @@ from traypack.footprint import Footprint
 from traypack.pack.coarse import CoarseBound, coarse_grid, coarse_kernel
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
-from traypack.pack.planner import EnginePool, PackSettings, build_kernels, construct, pad_for
+from traypack.pack.construct import EnginePool, construct
+from traypack.pack.kernels import build_kernels, pad_for
 from traypack.pack.raster import yaws
 from traypack.pack.strategies import Compact
+from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
 
 

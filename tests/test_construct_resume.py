@@ -9,7 +9,8 @@ import pytest
 from tests.test_feasibility import blob_scene
 from traypack.pack.hand import Hand
 from traypack.pack.optimise import SearchStats, _order_search
-from traypack.pack.planner import BuildState, construct, layout_key
+from traypack.pack.construct import BuildState, construct
+from traypack.pack.planner import layout_key
 from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
 

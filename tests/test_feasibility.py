@@ -8,7 +8,7 @@ import pytest
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine, naive_feasible
 from traypack.pack.hand import Hand
-from traypack.pack.planner import pad_for
+from traypack.pack.kernels import pad_for
 from traypack.pack.raster import rasterise
 from traypack.pack.tray import Tray
 
@@ -27,7 +27,10 @@ def random_blob(rng: np.random.Generator, size: int) -> np.ndarray:
 def blob_scene(seed: int, hand: Hand | None, tray: Tray, sizes: tuple[int, int], rotations: int, n: int = 6):
     """``n`` random blobs (1 mm/px, heights 20-200 mm) with their kernels on ``tray``: (rng, footprints, kernels
     per object, execution rank per object, an EnginePool on the whole tray)."""
-    from traypack.pack.planner import EnginePool, PackSettings, build_kernels, execution_order
+    from traypack.pack.construct import EnginePool
+    from traypack.pack.kernels import build_kernels
+    from traypack.pack.order import execution_order
+    from traypack.pack.settings import PackSettings
     from traypack.pack.raster import yaws
 
     rng = np.random.default_rng(seed)

@@ -22,7 +22,7 @@ from traypack.pack.layout import Layout, Placed
 from traypack.pack.fine import (SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
                                 to_fine)
 from traypack.pack.optimise import _exact_ok, optimise
-from traypack.pack.planner import pad_for
+from traypack.pack.kernels import pad_for
 from traypack.pack.raster import rasterise
 from traypack.pack.strategies import contact_ring
 from traypack.pack.validate import check_plan
@@ -97,7 +97,7 @@ def random_layout(rng: np.random.Generator, tray: Tray, fps: list[Footprint], k:
                       fingers_mm=hand.grasp(fp)[1] if hand else None, pool=k) for fp in fps]
     pad_c = pad_for(kern)
     eng_c = FeasibilityEngine(ct, pad_c)
-    objects = eng_c._padded(ct.occupied_grid())
+    objects = eng_c.padded(ct.occupied_grid())
     lay = Layout()
     cells: list[Placed | None] = []
     for kc in kern:

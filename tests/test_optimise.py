@@ -133,7 +133,7 @@ def test_cli_options(tmp_path) -> None:
 def test_long_side_along_x_family() -> None:
     """The order search's second decoder keeps, per object, only the yaws that lay it long side along x."""
     from traypack.pack.optimise import _long_side_along_x
-    from traypack.pack.planner import build_kernels
+    from traypack.pack.kernels import build_kernels
     from traypack.pack.raster import yaws
 
     tray = Tray(300.0, 200.0)

@@ -172,7 +172,7 @@ def test_kernel_fingers_cover_the_checkers_finger_cells(res: float) -> None:
     """At any integer placement of any kernel (sub-cell variants included), the planner's finger raster holds
     every cell the independent checker counts as finger zone, so a plan the planner finds clear is clear."""
     from traypack.pack.raster import rasterise
-    from traypack.pack.validate import _finger_cells
+    from traypack.pack.validate import footprint_finger_cells
 
     rng = np.random.default_rng(int(res * 10))
     tray = Tray(160.0, 120.0, res)
@@ -197,7 +197,7 @@ def test_kernel_fingers_cover_the_checkers_finger_cells(res: float) -> None:
         grid[r0 + kh : r0 + 2 * kh, c0 + kw : c0 + 2 * kw] = k.fingers
         planner = grid[kh : kh + rows, kw : kw + cols]
         x_mm, y_mm = (c0 + k.cx) * res, tray.width_mm - (r0 + k.cy) * res
-        checker = _finger_cells(fp, hand, x_mm, y_mm, yaw, tray)
+        checker = footprint_finger_cells(fp, hand, x_mm, y_mm, yaw, tray)
         assert checker.any() or not planner.any()
         assert not (checker & ~planner).any(), (trial, int((checker & ~planner).sum()))
         # and no more than ties on an edge: every extra cell touches the checker's zone

@@ -11,9 +11,10 @@ from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
 from traypack.pack.layout import Layout, Placed
-from traypack.pack.planner import PackSettings, build_kernels, pad_for
+from traypack.pack.kernels import build_kernels, pad_for
 from traypack.pack.raster import yaws
 from traypack.pack.separator import DEPTH_CAP, KEEP_W, Separator, depth_weights
+from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
 
 HAND = Hand("t", 20.0, 8.0, 80.0)
@@ -34,7 +35,7 @@ def _separator(hand: Hand | None, gap: float, tray: Tray | None = None):
     objs = _objects(hand, gap, tray)
     pad = pad_for([k for o in objs for k in o.kernels])
     eng = FeasibilityEngine(tray, pad)
-    base = eng._padded(tray.occupied_grid())
+    base = eng.padded(tray.occupied_grid())
     rank = {i: i for i in range(len(objs))}  # execution order = index order (heights ascend)
     spent: list[float] = []
     sep = Separator(eng, base, [o.kernels for o in objs], rank, list(range(len(objs))), spent.append)
@@ -43,7 +44,7 @@ def _separator(hand: Hand | None, gap: float, tray: Tray | None = None):
 
 def _accepted_in_order(eng: FeasibilityEngine, lay) -> bool:
     """The exact engine's verdict on the whole layout, placed in execution (index) order."""
-    objects = eng._padded(eng.tray.occupied_grid())
+    objects = eng.padded(eng.tray.occupied_grid())
     for v in lay:
         eng.set_state(objects)
         if not eng.fits_at(v.kernel, v.r0, v.c0):

@@ -92,12 +92,12 @@ class CoarseBound:
                   later_fingers: np.ndarray | None = None) -> None:
         """Same arguments as :meth:`FeasibilityEngine.set_state` (bool grids, tray-sized or padded)."""
         e = self.engine
-        blk = e._padded(objects)
+        blk = e.padded(objects)
         if later_fingers is not None and later_fingers.any():
-            blk = blk | e._padded(later_fingers)
+            blk = blk | e.padded(later_fingers)
         self._blk_spec = self._spectrum(coarse_grid(blk, self.f))
         self._split = earlier is not None  # body and fingers asked apart (fingers only against earlier objects)
-        earlier_g = None if earlier is None else e._padded(earlier)
+        earlier_g = None if earlier is None else e.padded(earlier)
         self._earlier_spec = None if earlier_g is None or not earlier_g.any() else self._spectrum(coarse_grid(earlier_g, self.f))
 
     def reach(self, k: Kernel) -> int | None:

@@ -97,8 +97,9 @@ class FeasibilityEngine:
         return self._kspectra.get(k, part)
 
     # -- state -------------------------------------------------------------------------------------------------
-    def _padded(self, grid: np.ndarray | None) -> np.ndarray:
-        """A tray-sized or full padded-size bool grid as this engine's (cropped) padded grid."""
+    def padded(self, grid: np.ndarray | None) -> np.ndarray:
+        """A tray-sized (rows, cols) or full padded-size bool grid as a new bool array of this engine's (cropped)
+        padded grid, ``grid_shape`` (None: all False). Tray cells land ``pad`` cells in from the top-left."""
         rows, cols = self.tray.shape
         p = self.pad
         if grid is not None and grid.shape == self.full_shape:
@@ -119,13 +120,13 @@ class FeasibilityEngine:
           placed: it must leave their fingers free, by its gap too (they block its ``body`` like objects do);
           None means none.
         """
-        self.objects = self._padded(objects)
+        self.objects = self.padded(objects)
         blk = self.objects
         if later_fingers is not None and later_fingers.any():
-            blk = self.objects | self._padded(later_fingers)
+            blk = self.objects | self.padded(later_fingers)
         self._body_blockers = blk
         self._obj_spec = self._spectrum(blk)
-        self._earlier = None if earlier is None else self._padded(earlier)
+        self._earlier = None if earlier is None else self.padded(earlier)
         # nothing executed earlier: the fingers have nothing to avoid, only the body channel is asked
         self._no_earlier = self._earlier is not None and not self._earlier.any()
         self._earlier_spec = None if self._earlier is None or self._no_earlier else self._spectrum(self._earlier)

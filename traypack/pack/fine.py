@@ -97,7 +97,7 @@ def direct_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -
     """Whether ``layout`` is feasible on ``engine``'s full padded grid in execution ``order``, by the engine's
     own definition (:meth:`FeasibilityEngine.fits_at`: the core on the usable floor, the hit zone off the
     pre-occupied floor and every object executed earlier), with direct AND tests only (no DFT)."""
-    objects = engine._padded(engine.tray.occupied_grid())
+    objects = engine.padded(engine.tray.occupied_grid())
     gh, gw = engine.grid_shape
     for i in order:
         v = layout[i]
@@ -128,7 +128,7 @@ def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: in
         return lay, 0
     gh = engine.grid_shape[0]
     walls = engine.walls.astype(np.float32)
-    base = engine._padded(engine.tray.occupied_grid()).astype(np.float32)
+    base = engine.padded(engine.tray.occupied_grid()).astype(np.float32)
     f32: dict[tuple[int, str], np.ndarray] = {}
 
     def part(kern: Kernel, name: str) -> np.ndarray:
@@ -228,7 +228,7 @@ def shorten(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], ord
     def out_of_work() -> bool:
         return spent[0] >= work or time.perf_counter() > deadline
 
-    base = engine._padded(engine.tray.occupied_grid())
+    base = engine.padded(engine.tray.occupied_grid())
     kernels = [[v.kernel] if v is not None else [] for v in feas]
     sep = Separator(engine, base, kernels, rank, placeable, charge, yaw_samples=0, local_p=1.0,
                     radius=SHORTEN_REACH * k)

@@ -16,17 +16,20 @@ from collections.abc import Sequence
 import numpy as np
 
 from traypack.footprint import Footprint
+from traypack.pack.metrics import compute_metrics
+from traypack.pack.order import execution_order
 from traypack.pack.raster import rasterise
+from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
 from traypack.plan import Placement, Plan
 
 
-def plan_fixed_slots(footprints: Sequence[Footprint], tray: Tray, settings: object) -> Plan:
-    from traypack.pack.planner import compute_metrics, execution_order
-
+def plan_fixed_slots(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings) -> Plan:
+    """The fixed-point deposition of ``footprints`` onto ``tray`` (see the module docstring), in
+    ``settings.order``, slots ``settings.gap_mm`` apart; yaw 0, no hand model."""
     t0 = time.perf_counter()
-    gap = float(getattr(settings, "gap_mm", 0.0))
-    order = execution_order(footprints, getattr(settings, "order", "height"))
+    gap = float(settings.gap_mm)
+    order = execution_order(footprints, settings.order)
     res = tray.mm_per_px
     kernels = {id(fp): rasterise(fp, 0.0, res, 0.0) for fp in footprints}
     pitch_x = max((k.bbox[1] - k.bbox[0]) for k in kernels.values()) * res + gap
@@ -95,10 +98,9 @@ def plan_fixed_slots(footprints: Sequence[Footprint], tray: Tray, settings: obje
     metrics.update({"collisions": collisions, "falls": falls, "slots": len(slots),
                     "slot_pitch_mm": [round(pitch_x, 3), round(pitch_y, 3)]})
     t1 = time.perf_counter()
-    return Plan(tray=tray.to_json(), strategy="fixed-slots", order=getattr(settings, "order", "height"),
+    return Plan(tray=tray.to_json(), strategy="fixed-slots", order=settings.order,
                 placements=[p for p in placements if p is not None], metrics=metrics,
-                timing_ms={"total": round((t1 - t0) * 1e3, 2)},
-                settings=settings.to_json() if hasattr(settings, "to_json") else {})
+                timing_ms={"total": round((t1 - t0) * 1e3, 2)}, settings=settings.to_json())
 
 
 def _failed(fp: Footprint, reason: str, attempt: dict | None) -> Placement:

@@ -71,20 +71,11 @@ from traypack.pack.fine import (FINE_SHARE, SHORTEN_SHARE, coarse_tray, direct_o
                                 to_fine)
 from traypack.pack.freespace import largest_free_rect
 from traypack.pack.layout import Layout, Placed
-from traypack.pack.planner import (
-    BuildState,
-    EnginePool,
-    ObjectKernels,
-    PackSettings,
-    construct,
-    construction_orders,
-    execution_order,
-    layout_key,
-    layout_to_plan,
-    object_kernels,
-    pad_for,
-    plan_objects,
-)
+from traypack.pack.construct import BuildState, EnginePool, construct
+from traypack.pack.kernels import ObjectKernels, object_kernels, pad_for
+from traypack.pack.order import construction_orders, execution_order
+from traypack.pack.planner import layout_key, layout_to_plan, plan_objects
+from traypack.pack.settings import PackSettings
 from traypack.pack.raster import Kernel, rasterise, yaws
 from traypack.pack.separator import Separator
 from traypack.pack.spectra import KernelSpectra, real_spectrum
@@ -204,7 +195,7 @@ class _Search:
         else:
             ctray = tray
         self.engine = FeasibilityEngine(ctray, p)
-        self.base = self.engine._padded(ctray.occupied_grid())
+        self.base = self.engine.padded(ctray.occupied_grid())
         self.work = 0.0
         self.cell_cost = float(self.engine.dft_shape[0] * self.engine.dft_shape[1])
         self._rings = KernelSpectra(self.engine.dft_shape, transform=contact_ring)
@@ -373,7 +364,7 @@ def _reduce_length(search: _Search, placeable: list[int], start: Layout, budget:
 
 def _pool_work(pool: EnginePool) -> float:
     """Work (DFT-grid cells, see the module docstring) of every query a pool's engines have answered so far."""
-    engines = [pool.full, *pool._crops.values()]
+    engines = pool.engines()
     fine = sum((e.queries + STATE_WORK * e.spectra) * e.dft_shape[0] * e.dft_shape[1] for e in engines)
     coarse = (pool.coarse.queries + STATE_WORK * pool.coarse.spectra) * pool.coarse.dft_shape[0] * pool.coarse.dft_shape[1]
     return QUERY_WORK * float(fine + coarse)
@@ -503,7 +494,7 @@ def _free_area(engine: FeasibilityEngine, layout: Layout) -> float:
 def _exact_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -> bool:
     """Re-check ``layout`` on the full tray in execution order with the exact AND test (incl. fingers)."""
     tray = engine.tray
-    objects = engine._padded(tray.occupied_grid())
+    objects = engine.padded(tray.occupied_grid())
     if engine.pad < max((max(k.bbox[0], k.shape[1] - k.bbox[1], k.bbox[2], k.shape[0] - k.bbox[3])
                          for k in (v.kernel for _, v in layout.placed())), default=0):
         return False
@@ -591,7 +582,7 @@ def _search(footprints: Sequence[Footprint], tray: Tray, settings: PackSettings,
     start0 = Layout()
     pool0 = EnginePool(engine0)
     best_build: list[int] = []
-    for build in construction_orders(footprints, order, settings):
+    for build in construction_orders(footprints, order):
         lay = construct(objs, build, rank, pool0, Compact())
         key = layout_key(engine0, lay)
         if best_key is None or key < best_key:

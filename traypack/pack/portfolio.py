@@ -18,7 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 from traypack.footprint import Footprint
 from traypack.pack.optimise import optimise
-from traypack.pack.planner import PackSettings
+from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
 from traypack.plan import Plan
 

@@ -141,7 +141,7 @@ def _warp_nearest(fp: Footprint, yaw_deg: float, res: float, col_mm: np.ndarray,
     return out.astype(bool)
 
 
-def _extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
+def extent_mm(fp: Footprint, yaw_deg: float) -> np.ndarray:
     """Rotated mask pixel corners relative to the centroid (mm, tray frame): (N, 2)."""
     cu, cv = fp.centroid_px
     hull = (fp.hull_px - np.array([cu, cv])) * np.array([1.0, -1.0]) * fp.mm_per_px
@@ -162,7 +162,7 @@ def rasterise(fp: Footprint, yaw_deg: float, res: float, gap_mm: float = 0.0, ha
     """
     if pool > 1:
         return _pooled(fp, yaw_deg, res, gap_mm, fingers_mm, offset, pool)
-    pts = _extent_mm(fp, yaw_deg)
+    pts = extent_mm(fp, yaw_deg)
     fingers_t = None
     if fingers_mm is not None:
         fingers_t = rotate(fingers_mm, yaw_deg)  # (2, 4, 2) in tray orientation

@@ -42,8 +42,11 @@ from scipy.stats import norm
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.fields import ShapeField, footprint_field, polygon_field
-from traypack.pack.planner import PackSettings, compute_metrics, plan_objects
+from traypack.pack.metrics import compute_metrics
+from traypack.pack.order import execution_order
+from traypack.pack.planner import plan_objects
 from traypack.pack.risk import DEFAULT_TRIALS, PlacementError, Risk, RiskModel, TrayGrid
+from traypack.pack.settings import PackSettings
 from traypack.pack.spread import Spreader, SpreadObject, group_risk, spread
 from traypack.pack.tray import Tray
 from traypack.pack.validate import check_plan, footprint_cells
@@ -386,8 +389,6 @@ def plan_with_risk(footprints: Sequence[Footprint], tray: Tray, settings: PackSe
     # generous wall-clock guard: the search stops early only on a much slower machine
     budget_s = (wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0) * 12.0
     t_end = t0 + budget_s
-    from traypack.pack.planner import execution_order
-
     order = execution_order(fps, settings.order)
     kept = list(order)
     left_out: list[int] = []

@@ -31,15 +31,18 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack.angles import rotate
-from traypack.pack.planner import PackSettings, compute_metrics, execution_order
+from traypack.pack.metrics import compute_metrics
+from traypack.pack.order import execution_order
+from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
-from traypack.pack.validate import _finger_cells, check_plan, footprint_cells
+from traypack.pack.validate import check_plan, footprint_cells, footprint_finger_cells
 from traypack.plan import Placement, Plan
 
 UPSAMPLE = 4
 
 
-def _spyrrow() -> Any:
+def require_spyrrow() -> Any:
+    """The ``spyrrow`` module; BadInput (with how to install it) when the optional package is absent."""
     try:
         import spyrrow
     except ImportError as exc:
@@ -84,7 +87,7 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     """Plan with sparrow (see the module docstring). ``time_budget_s``: sparrow's total computation time
     (s, at least 1; sparrow takes whole seconds); ``free_rotation``: any yaw (else the planner's
     ``settings.rotations`` yaws); ``num_workers``: sparrow's threads."""
-    spyrrow = _spyrrow()
+    spyrrow = require_spyrrow()
     tray = tray or Tray()
     settings = settings or PackSettings()
     if not footprints:
@@ -193,7 +196,7 @@ def _report_fingers(plan: Plan, footprints: Sequence[Footprint], tray: Tray, set
         fp = by[p.name]
         cells = footprint_cells(fp, p.x_mm, p.y_mm, p.yaw_deg, tray)  # type: ignore[arg-type]
         if hand is not None:
-            fz = _finger_cells(fp, hand, p.x_mm, p.y_mm, p.yaw_deg, tray)  # type: ignore[arg-type]
+            fz = footprint_finger_cells(fp, hand, p.x_mm, p.y_mm, p.yaw_deg, tray)  # type: ignore[arg-type]
             hit = sorted({plan.placed[j].name for j in np.unique(taken[fz]) if j >= 0})
             p.extra["finger_clearance_ok"] = not hit
             p.extra["finger_conflicts"] = hit

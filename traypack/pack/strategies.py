@@ -7,7 +7,7 @@
   end: the smallest resulting used length first, then the most contact with walls and neighbours (the
   footprint's outline touching occupied cells or walls), then left/bottom.
 - ``fixed-slots`` is not a choice among feasible positions (it deposits at fixed points regardless) and lives
-  in :mod:`traypack.pack.planner`.
+  in :mod:`traypack.pack.fixed_slots`.
 """
 
 from __future__ import annotations

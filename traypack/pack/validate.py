@@ -78,7 +78,10 @@ def _corners_mm(fp: Footprint, x_mm: float, y_mm: float, yaw_deg: float) -> np.n
     return rotate(pts, yaw_deg) + np.array([x_mm, y_mm])
 
 
-def _finger_cells(fp: Footprint, hand: Hand, x_mm: float, y_mm: float, yaw_deg: float, tray: Tray) -> np.ndarray:
+def footprint_finger_cells(fp: Footprint, hand: Hand, x_mm: float, y_mm: float, yaw_deg: float,
+                           tray: Tray) -> np.ndarray:
+    """Bool tray grid (rows, cols): the cells whose centres lie in ``hand``'s finger zones for ``fp`` placed at
+    (``x_mm``, ``y_mm``, ``yaw_deg``) in the tray frame (all False when the hand grasps it without zones)."""
     _, polys, _ = hand.grasp(fp)
     rows, cols = tray.shape
     out = np.zeros((rows, cols), dtype=bool)
@@ -132,7 +135,7 @@ def check_plan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footpr
            (corners[:, 1] < -tol).any() or (corners[:, 1] > tray.width_mm + tol).any():
             v.problems.append(f"{p.name}: overhangs the tray edge")
         if hand is not None:
-            fingers = _finger_cells(fp, hand, p.x_mm, p.y_mm, p.yaw_deg, tray)
+            fingers = footprint_finger_cells(fp, hand, p.x_mm, p.y_mm, p.yaw_deg, tray)
             if (fingers & taken).any():
                 hit = sorted({placed[j].name for j in np.unique(owner[fingers & taken]) if j >= 0})
                 v.problems.append(f"{p.name}: finger zone hits {', '.join(hit) or 'a pre-occupied area'} at step {p.step}")

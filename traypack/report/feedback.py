@@ -183,7 +183,7 @@ def replan(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footprint]
            match_settings: MatchSettings | None = None) -> Replan:
     """Re-plan ``plan`` around the tray observed in ``seg`` (see the module docstring)."""
     from traypack.pack import plan_objects
-    from traypack.pack.planner import compute_metrics
+    from traypack.pack.metrics import compute_metrics
 
     fps = footprints if isinstance(footprints, Mapping) else {fp.name: fp for fp in footprints}
     missing = sorted({p.name for p in plan.placements if p.name not in fps})

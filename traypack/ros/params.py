@@ -24,7 +24,7 @@ from traypack.pack.risk import PlacementError
 from traypack.pack.robot import resolve_robot
 from traypack.pack.safe import RiskSettings
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
-from traypack.pack.planner import DEFAULT_GAP_MM
+from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.portfolio import MAX_WORKERS
 
 #: the most camera frames one request may combine (``~images``)
