@@ -3,14 +3,18 @@ optimiser's order search never returns a layout worse than its start."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from tests.test_feasibility import blob_scene
-from traypack.pack.hand import Hand
-from traypack.pack.optimise import SearchStats, _order_search
 from traypack.pack.construct import BuildState, construct
+from traypack.pack.hand import Hand
 from traypack.pack.planner import layout_key
+from traypack.pack.search.order_search import order_search
+from traypack.pack.search.outcome import SearchStats
+from traypack.pack.search.terminator import Terminator
 from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
 
@@ -54,10 +58,10 @@ def test_order_search_is_never_worse_than_its_start_and_repeatable(seed: int) ->
     start = construct(objs, start_order, rank, pool, Compact())
     results = []
     for _ in range(2):
-        order, lay, work = _order_search(objs, start_order, rank, pool, start, 3e6, np.random.default_rng(seed),
-                                         SearchStats())
+        term = Terminator(3e6, math.inf, 1.0)  # 3e6 units of work, no wall-clock cap
+        order, lay = order_search(objs, start_order, rank, pool, start, term, np.random.default_rng(seed), SearchStats())
         assert layout_key(pool.full, lay) <= layout_key(pool.full, start)
-        assert work > 0
+        assert term.work > 0
         assert sorted(order) == sorted(start_order)
         results.append(_cells(lay))
     assert results[0] == results[1]

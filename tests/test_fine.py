@@ -17,17 +17,24 @@ from traypack.db import MaskDB
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
 from traypack.pack import Hand, PackSettings, Tray
-from traypack.pack.feasibility import FeasibilityEngine
-from traypack.pack.layout import Layout, Placed
-from traypack.pack.fine import (SLIDE_COLS, SLIDE_ROWS, coarse_tray, direct_ok, right_edge, search_factor, shorten, slide,
-                                to_fine)
-from traypack.pack.optimise import _exact_ok, optimise
+from traypack.pack.feasibility import FeasibilityEngine, direct_ok, exact_ok
+from traypack.pack.fine import coarse_tray, right_edge, search_factor, shorten, slide, to_fine
 from traypack.pack.kernels import pad_for
+from traypack.pack.layout import Layout, Placed
+from traypack.pack.optimise import optimise
 from traypack.pack.raster import rasterise
+from traypack.pack.search.config import SearchConfig
+from traypack.pack.search.terminator import Terminator
 from traypack.pack.strategies import contact_ring
 from traypack.pack.validate import check_plan
 
 HAND = Hand("t", 20.0, 8.0, 80.0)
+SLIDE_COLS, SLIDE_ROWS = SearchConfig().slide_cols, SearchConfig().slide_rows
+
+
+def work(units: float) -> Terminator:
+    """A terminator of ``units`` of work and no wall-clock cap."""
+    return Terminator(units, math.inf, 1.0)
 
 
 def blocks(a: np.ndarray, k: int) -> np.ndarray:
@@ -133,10 +140,10 @@ def test_slide_keeps_feasibility_and_ends_where_nothing_moves_left(seed) -> None
     tray = Tray(120.0, 60.0, 1.0, 1.0, occupied=occ)
     k = 3
     lay, eng, order = random_layout(rng, tray, fps, k, gap, hand)
-    assert direct_ok(eng, lay, order) and _exact_ok(eng, lay, order)
+    assert direct_ok(eng, lay, order) and exact_ok(eng, lay, order)
     rank = {i: n for n, i in enumerate(order)}
     out, moves = slide(eng, lay, rank, k)
-    assert direct_ok(eng, out, order) and _exact_ok(eng, out, order)
+    assert direct_ok(eng, out, order) and exact_ok(eng, out, order)
     assert moves > 0  # random drops leave room
     for i, v in out.placed():
         kern, r0, c0 = v.kernel, v.r0, v.c0
@@ -167,11 +174,12 @@ def test_shorten_keeps_feasibility_kernels_and_never_lengthens() -> None:
         lay, eng, order = random_layout(rng, tray, fps, k, gap, hand)
         rank = {i: n for n, i in enumerate(order)}
         slid, _ = slide(eng, lay, rank, k)
-        outs = [shorten(eng, slid, rank, order, k, 2.0e6, np.random.default_rng(seed)) for _ in range(2)]
-        out, attempts, done, clock = outs[0]
-        assert outs[1][0] == out and outs[1][1:] == (attempts, done, clock)  # deterministic per rng seed
-        assert not clock and attempts >= done >= 0
-        assert direct_ok(eng, out, order) and _exact_ok(eng, out, order)
+        terms = [work(2.0e6) for _ in range(2)]
+        outs = [shorten(eng, slid, rank, order, k, t, np.random.default_rng(seed)) for t in terms]
+        out, attempts, done = outs[0]
+        assert outs[1] == outs[0]  # deterministic per rng seed
+        assert terms[0].stopped_by == "work" and attempts >= done >= 0
+        assert direct_ok(eng, out, order) and exact_ok(eng, out, order)
         assert all((a is None) == (b is None) and (a is None or a.kernel is b.kernel) for a, b in zip(slid, out))
         assert right_edge(out) <= right_edge(slid)
         assert (right_edge(out) < right_edge(slid)) == (done > 0)
@@ -183,9 +191,13 @@ def test_shorten_stops_on_work_and_clock() -> None:
     rng = np.random.default_rng(5)
     lay, eng, order = random_layout(rng, Tray(120.0, 60.0, 1.0), random_boxes(rng, 5), 2, 0.0, None)
     rank = {i: n for n, i in enumerate(order)}
-    assert shorten(eng, lay, rank, order, 2, 0.0, np.random.default_rng(0)) == (lay, 0, 0, False)
-    out, attempts, done, clock = shorten(eng, lay, rank, order, 2, 1.0e9, np.random.default_rng(0), deadline=0.0)
-    assert out == lay and done == 0 and clock
+    none = work(0.0)
+    assert shorten(eng, lay, rank, order, 2, none, np.random.default_rng(0)) == (lay, 0, 0)
+    assert none.stopped_by == "work"
+    late = work(1.0e9)
+    late.deadline = 0.0  # long past
+    out, attempts, done = shorten(eng, lay, rank, order, 2, late, np.random.default_rng(0))
+    assert out == lay and done == 0 and late.stopped_by == "clock"
 
 
 def test_direct_check_agrees_with_the_exact_check() -> None:
@@ -200,7 +212,7 @@ def test_direct_check_agrees_with_the_exact_check() -> None:
             continue
         trial[i] = v.at(v.r0 + int(rng.integers(-6, 7)), v.c0 + int(rng.integers(-6, 7)))
         a = direct_ok(eng, trial, order)
-        assert a == _exact_ok(eng, trial, order)
+        assert a == exact_ok(eng, trial, order)
         seen.add(a)
     assert seen == {True, False}
 

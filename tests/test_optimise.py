@@ -132,7 +132,7 @@ def test_cli_options(tmp_path) -> None:
 
 def test_long_side_along_x_family() -> None:
     """The order search's second decoder keeps, per object, only the yaws that lay it long side along x."""
-    from traypack.pack.optimise import _long_side_along_x
+    from traypack.pack.search.order_search import long_side_along_x
     from traypack.pack.kernels import build_kernels
     from traypack.pack.raster import yaws
 
@@ -142,7 +142,7 @@ def test_long_side_along_x_family() -> None:
     el[:30, :15] = False  # an L: not symmetric under a half turn
     ell = Footprint("ell", el, 1.0, 10.0)
     objs = [build_kernels(fp, tray, PackSettings(hand=None, rotations=24), yaws(24)) for fp in (box, ell)]
-    fam = _long_side_along_x(objs)
+    fam = long_side_along_x(objs)
     for o, f in zip(objs, fam):
         assert f.kernels and all(k in o.kernels for k in f.kernels)
         for k in f.kernels:

@@ -8,12 +8,12 @@ import pytest
 
 from tests.conftest import disc_mask, rect_mask
 from traypack.footprint import Footprint
-from traypack.pack.feasibility import FeasibilityEngine
+from traypack.pack.feasibility import FeasibilityEngine, exact_ok
 from traypack.pack.hand import Hand
 from traypack.pack.layout import Layout, Placed
 from traypack.pack.kernels import build_kernels, pad_for
 from traypack.pack.raster import yaws
-from traypack.pack.separator import DEPTH_CAP, KEEP_W, Separator, depth_weights
+from traypack.pack.separator import BIG, Separator, SeparatorConfig, depth_weights
 from traypack.pack.settings import PackSettings
 from traypack.pack.tray import Tray
 
@@ -42,25 +42,13 @@ def _separator(hand: Hand | None, gap: float, tray: Tray | None = None):
     return sep, eng, objs, spent
 
 
-def _accepted_in_order(eng: FeasibilityEngine, lay) -> bool:
-    """The exact engine's verdict on the whole layout, placed in execution (index) order."""
-    objects = eng.padded(eng.tray.occupied_grid())
-    for v in lay:
-        eng.set_state(objects)
-        if not eng.fits_at(v.kernel, v.r0, v.c0):
-            return False
-        objects = objects.copy()
-        objects[v.window] |= v.kernel.core
-    return True
-
-
 def test_depth_weights() -> None:
     core = np.zeros((15, 21), bool)
     core[2:13, 3:20] = True
     w = depth_weights(core)
     assert w.dtype == np.float32 and w.shape == core.shape
     assert np.all(w[~core] == 0.0)
-    assert np.all(w[core] >= 1.0) and float(w.max()) <= DEPTH_CAP
+    assert np.all(w[core] >= 1.0) and float(w.max()) <= SeparatorConfig().depth_cap
     assert w[2, 10] == 1.0 and w[7, 3] == 1.0  # outline cells weigh 1
     assert w[7, 11] > w[4, 11] > w[2, 11]  # deeper cells weigh more
 
@@ -79,7 +67,7 @@ def test_pair_overlap_is_zero_exactly_when_the_exact_engine_accepts(hand, gap) -
         lay = Layout.empty(len(objs))
         lay[i], lay[j] = vi, vj
         o = sep.pair(lay, i, j)
-        ok = _accepted_in_order(eng, [vi, vj])  # i executes before j
+        ok = exact_ok(eng, Layout([vi, vj]), [0, 1])  # i executes before j
         assert (o == 0.0) == ok, (i, j, vi, vj, o)
         zero += ok
         nonzero += not ok
@@ -99,7 +87,7 @@ def test_successful_separation_is_feasible_in_execution_order(hand, gap) -> None
     assert ok
     assert sep.losses(res)[2] == 0
     assert all(v.right <= limit for v in res)
-    assert _accepted_in_order(eng, res)
+    assert exact_ok(eng, res, list(range(len(objs))))  # execution order = index order
     assert spent and sum(spent) > 0  # the work of every transform was charged
 
 
@@ -129,8 +117,6 @@ def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
     """The weighted overlap a move of object ``i`` minimises, summed cell by cell (no transforms), plus the
     separator's tie-breaks: earlier (or, without fingers, all) objects' depth weights under i's hit, later
     objects' hits on i's depth weights, pre-occupied cells at BIG."""
-    from traypack.pack.separator import BIG, LEFT_BIAS
-
     kh, kw = k.shape
     cost = float(BIG) * float(np.count_nonzero(sep.base[r0 : r0 + kh, c0 : c0 + kw] & k.hit))
     if not sep.eng.tray.walls_are_box:  # a floor image: its unusable cells under the core
@@ -148,7 +134,7 @@ def _brute_score(sep: Separator, lay, i: int, k, r0: int, c0: int) -> float:
             g[rj : rj + kj.shape[0], cj : cj + kj.shape[1]] = kj.hit
             cost += w * float((g[r0 : r0 + kh, c0 : c0 + kw] * sep.depth(k)).sum())
     cost = 0.0 if cost < 0.5 else cost
-    return cost + LEFT_BIAS * (c0 + k.bbox[1]) - 1e-6 * (r0 + k.bbox[3])
+    return cost + SeparatorConfig().left_bias * (c0 + k.bbox[1]) - 1e-6 * (r0 + k.bbox[3])
 
 
 def _notched_tray() -> Tray:
@@ -216,7 +202,7 @@ def test_losses_after_moves_equal_a_fresh_separators(hand) -> None:
 
 def test_a_separation_starts_from_the_last_ones_weights_times_keep_w() -> None:
     """A failed separation leaves grown pair weights; the next separation of the same separator starts from them
-    times KEEP_W (those falling to 1 dropped), and a feasible layout leaves them as they start."""
+    times keep_w (those falling to 1 dropped), and a feasible layout leaves them as they start."""
     sep, eng, objs, _ = _separator(None, 0.0)
     p = eng.pad
     lay = Layout(sep.clamp(Placed(o.kernels[0], p + 10 + 3 * i, p + 5 + 4 * i)) for i, o in enumerate(objs))
@@ -225,10 +211,11 @@ def test_a_separation_starts_from_the_last_ones_weights_times_keep_w() -> None:
     _, ok = sep.separate(lay, p + 40, np.random.default_rng(1), lambda: next(rounds, None) is None)
     assert not ok
     grown = dict(sep.w)
-    assert grown and max(grown.values()) > 1.0 / KEEP_W
+    assert grown and max(grown.values()) > 1.0 / SeparatorConfig().keep_w
     other, _, _, _ = _separator(None, 0.0)
     apart, ok = other.separate(lay, p + 150, np.random.default_rng(0), lambda: False)
     assert ok and sep.losses(apart)[2] == 0
     res, ok = sep.separate(apart, p + 400, np.random.default_rng(2), lambda: False)
     assert ok and res == apart
-    assert sep.w == {key: w * KEEP_W for key, w in grown.items() if w * KEEP_W > 1.0}
+    keep = SeparatorConfig().keep_w
+    assert sep.w == {key: w * keep for key, w in grown.items() if w * keep > 1.0}

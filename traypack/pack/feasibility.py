@@ -11,17 +11,22 @@ A kernel placed with its top-left cell at padded-grid cell (r0, c0) fits when
 The occupancy is correlated with ``hit`` by DFT; the counts are integers, so "fits" is "count < 0.5" and the
 result is exact (tests compare it with the naive sliding-window AND scan).
 
+Whole layouts (:class:`traypack.pack.layout.Layout`) are checked in execution order by :func:`exact_ok` (the
+engine's own test, object by object) and :func:`direct_ok` (the same definition by direct AND tests, no DFT).
+
 Coordinates: the padded grid is the tray grid (see :mod:`traypack.pack.tray`) with ``pad`` cells added on
 every side; padded cell (r, c) is tray cell (r - pad, c - pad). Finger zones may reach into the padding.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from traypack.pack.layout import Layout
 from traypack.pack.raster import Kernel
 from traypack.pack.spectra import KernelSpectra, real_spectrum
 from traypack.pack.tray import Tray
@@ -214,3 +219,45 @@ def naive_feasible(engine: FeasibilityEngine, k: Kernel) -> np.ndarray:
         for c in range(c_lo, c_hi):
             out[r - r_lo, c - c_lo] = engine.fits_at(k, r, c)
     return out
+
+
+def exact_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -> bool:
+    """Whether ``layout`` (padded cells of ``engine``, the full tray) is feasible in execution ``order``: each
+    object, in turn, where :meth:`FeasibilityEngine.fits_at` accepts it with the earlier ones drawn (fingers
+    included); False when a kernel does not fit in the engine's padding."""
+    tray = engine.tray
+    objects = engine.padded(tray.occupied_grid())
+    if engine.pad < max((max(k.bbox[0], k.shape[1] - k.bbox[1], k.bbox[2], k.shape[0] - k.bbox[3])
+                         for k in (v.kernel for _, v in layout.placed())), default=0):
+        return False
+    for i in order:
+        v = layout[i]
+        if v is None:
+            continue
+        engine.set_state(objects)
+        if not engine.fits_at(v.kernel, v.r0, v.c0):
+            return False
+        objects = objects.copy()
+        objects[v.window] |= v.kernel.core
+    return True
+
+
+def direct_ok(engine: FeasibilityEngine, layout: Layout, order: Sequence[int]) -> bool:
+    """Whether ``layout`` is feasible on ``engine``'s full padded grid in execution ``order``, by the engine's
+    own definition (:meth:`FeasibilityEngine.fits_at`: the core on the usable floor, the hit zone off the
+    pre-occupied floor and every object executed earlier), with direct AND tests only (no DFT)."""
+    objects = engine.padded(engine.tray.occupied_grid())
+    gh, gw = engine.grid_shape
+    for i in order:
+        v = layout[i]
+        if v is None:
+            continue
+        kern = v.kernel
+        kh, kw = kern.shape
+        if v.r0 < 0 or v.c0 < 0 or v.r0 + kh > gh or v.c0 + kw > gw:
+            return False
+        win = v.window
+        if (engine.walls[win] & kern.core).any() or (objects[win] & kern.hit).any():
+            return False
+        objects[win] |= kern.core
+    return True

@@ -46,6 +46,7 @@ from traypack.pack.metrics import compute_metrics
 from traypack.pack.order import execution_order
 from traypack.pack.planner import plan_objects
 from traypack.pack.risk import DEFAULT_TRIALS, PlacementError, Risk, RiskModel, TrayGrid
+from traypack.pack.search.terminator import default_wall_cap_s
 from traypack.pack.settings import PackSettings
 from traypack.pack.spread import Spreader, SpreadObject, group_risk, spread
 from traypack.pack.tray import Tray
@@ -387,7 +388,7 @@ def plan_with_risk(footprints: Sequence[Footprint], tray: Tray, settings: PackSe
         raise BadInput(f"workers must be 1..64, got {workers}", "use one worker per idle core")
     ctx = _Context(fps, tray, settings, risk, time_budget_s, seed, wall_cap_s, TrayGrid.of(tray), workers=workers)
     # generous wall-clock guard: the search stops early only on a much slower machine
-    budget_s = (wall_cap_s if wall_cap_s is not None else 3.0 * time_budget_s + 2.0) * 12.0
+    budget_s = (wall_cap_s if wall_cap_s is not None else default_wall_cap_s(time_budget_s)) * 12.0
     t_end = t0 + budget_s
     order = execution_order(fps, settings.order)
     kept = list(order)

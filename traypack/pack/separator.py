@@ -12,13 +12,14 @@ and off pre-occupied cells, is feasible for the planner in execution order; the 
 the exact test before keeping it.
 
 Overlap of a pair (e executed before l): the cells of l's ``hit`` (body + fingers) on e's ``core``, each cell
-weighted by how deep it lies inside e's core (1 on its outline, growing by ``DEPTH_SLOPE`` per cell inward, up to
-``DEPTH_CAP``): a move prefers shallow overlaps, which later moves can remove, to deep ones.
+weighted by how deep it lies inside e's core (1 on its outline, growing by ``depth_slope`` per cell inward, up to
+``depth_cap``, :class:`SeparatorConfig`): a move prefers shallow overlaps, which later moves can remove, to deep ones.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -29,60 +30,54 @@ from traypack.pack.raster import Kernel
 from traypack.pack.spectra import KernelSpectra, real_spectrum
 
 BIG = 1.0e4  #: overlap weight of pre-occupied cells and walls: never traded against objects
-DEPTH_SLOPE = 0.25  #: extra overlap weight per cell of depth inside the stationary object's core
-DEPTH_CAP = 4.0  #: largest depth weight of one cell
-#: Guided local search: weight multiplier of a pair that still overlaps after an iteration. 1.5 (1.3 before):
-#: ESICUP at 60 s 6.08 points from sparrow's medians against 6.53 (seed 0), 6.04 against 6.13 with two workers;
-#: seven YCB objects, 48 seeds at 1 s, 179.3 / 183.1 / 205.4 / 215.5 mm against 179.4 / 183.0 / 205.4 / 215.3
-#: (gap 0 / 2 without a hand, gap 0 / 2 with HSR); 2.0: 2.4 points worse over six ESICUP instances.
-W_UP = 1.5
-W_DECAY = 0.95  #: and of a pair that does not (down to 1)
-W_MAX = 1.0e3  #: largest pair weight
-#: The pair weights carry over from one separation to the next (the next attempt of the strip-length reduction),
-#: multiplied by KEEP_W (those that fall to 1 dropped); 0 starts every separation afresh. The pairs that kept a
-#: failed attempt a cell short of overlap-free start the next one apart. ESICUP at 60 s, two workers: 5.63 points
-#: from sparrow's published medians at 0.5 against 6.04 afresh, 5.42 at 0.3 and 5.88 at 0.7 (jakobs1 85.95 against
-#: 82.34, where every fresh seed and restart ended); one worker (seed 0): 5.96 at 0.5, 6.07 at 0.3, 6.08 afresh;
-#: on the fresh seeds 2 / 3 (one worker) 6.62 / 6.16 at 0.5 against 7.08 / 6.37 at 0.3;
-#: 1.0 was 0.4 points worse than afresh over four instances at 20 s. Seven YCB objects, 48 seeds at 1 s: 179.3 /
-#: 183.1 / 205.3 / 214.6 mm against 179.3 / 183.1 / 205.4 / 215.5 (gap 0 / 2 without a hand, gap 0 / 2 with HSR);
-#: capacity 10.40 both.
-KEEP_W = 0.5
-LEFT_BIAS = 1.0e-3  #: score per column of right edge: among equal overlaps, moves prefer the origin side
-#: A separation restarts STRIKES times from its least-overlap layout, each after NO_IMPROVE rounds without a new
-#: least overlap. 4 and 30 (2 and 10 before): seven YCB objects, 48 seeds at 1 s, 179.3 / 183.0 / 205.5 / 217.3
-#: mm (gap 0 / 2, without and with HSR; <= 179 mm at gap 0 in 39 of 48 seeds) against 179.4 / 183.0 / 205.8 /
-#: 217.8 (26 of 48); ESICUP at 60 s 7.55 points against 7.60 (with the order search's share at 0.3 for long
-#: lists: 6.95 against 7.42).
-STRIKES = 4
-NO_IMPROVE = 30
-#: Share of a separation's moves that are local (:meth:`Separator.move_local`: the positions within
-#: ``LOCAL_RADIUS`` x the grid's rows, at least 4 cells, of the current one), the rest global (every position).
-#: ESICUP at 60 s, 400 cells, mean gap to sparrow's published medians: with 2 strikes of 10 rounds, 7.60 points
-#: at 0.5 (radius 0.05) against 8.16 with global moves only and 7.69 at 0.8; with the final strikes and shares,
-#: 6.56 at 0.85 against 6.75 at 0.7 and 6.85 at 0.5 (radius 0.1 at 0.7: 6.86). Seven YCB objects, 48 seeds at
-#: 1 s (gap 0 / 2, without and with HSR): 179.4 / 183.0 / 205.8 / 217.8 mm at 0.5 against 179.6 / 183.1 / 206.0 /
-#: 219.0 without; with the final strikes 179.4 / 183.0 / 205.4 / 215.3 at 0.85, 179.3 / 183.0 / 205.4 / 216.6 at
-#: 0.7, 179.3 / 183.0 / 205.5 / 217.3 at 0.5.
-LOCAL_P = 0.85
-LOCAL_RADIUS = 0.05
-#: A local move is charged LOCAL_WORK per window cell plus LOCAL_FIXED + LOCAL_PER_OBJECT x objects cells (its
-#: bookkeeping), against one cell per DFT-grid cell of a global move (fitted to the time per move on four ESICUP
-#: instances, 20-99 objects: 0.5-1.3 ms a local move, 1.5-6.6 ms a global one)
-LOCAL_WORK = 2.2
-LOCAL_FIXED = 3.3e4
-LOCAL_PER_OBJECT = 670.0
 
 
-def depth_weights(core: np.ndarray) -> np.ndarray:
-    """Float32 (kh, kw): 0 off the core, 1 + DEPTH_SLOPE x (distance to the outline in cells - 1) on it, capped.
+@dataclass(frozen=True)
+class SeparatorConfig:
+    """The separator's tuning (part of :class:`traypack.pack.search.config.SearchConfig`; how each value was
+    chosen: bench/results/density_history.md)."""
+
+    #: extra overlap weight per cell of depth inside the stationary object's core
+    depth_slope: float = 0.25
+    #: largest depth weight of one cell
+    depth_cap: float = 4.0
+    #: guided local search: weight multiplier of a pair that still overlaps after a round
+    w_up: float = 1.5
+    #: and of a pair that does not (down to 1)
+    w_decay: float = 0.95
+    #: largest pair weight
+    w_max: float = 1.0e3
+    #: the pair weights a separation starts from: the last separation's times this (0: afresh)
+    keep_w: float = 0.5
+    #: score per column of right edge: among equal overlaps, moves prefer the origin side
+    left_bias: float = 1.0e-3
+    #: a separation restarts this many times from its least-overlap layout ...
+    strikes: int = 4
+    #: ... each after this many rounds without a new least overlap
+    no_improve: int = 30
+    #: share of the moves that are local (:meth:`Separator.move_local`), the rest global (every position)
+    local_p: float = 0.85
+    #: reach of a local move: this times the grid's rows (at least 4 cells)
+    local_radius: float = 0.05
+    #: a local move is charged this per window cell ...
+    local_work: float = 2.2
+    #: ... plus this ...
+    local_fixed: float = 3.3e4
+    #: ... plus this per object (its bookkeeping), against one per DFT-grid cell of a global move
+    local_per_object: float = 670.0
+
+
+def depth_weights(core: np.ndarray, slope: float = SeparatorConfig.depth_slope,
+                  cap: float = SeparatorConfig.depth_cap) -> np.ndarray:
+    """Float32 (kh, kw): 0 off the core, 1 + ``slope`` x (distance to the outline in cells - 1) on it, at most
+    ``cap``.
 
     The distance is rounded to a quarter cell, so every weight is a multiple of 1/16 and a sum of them is exact in
     float32 whatever the order of the additions (numpy's reductions add in an order that depends on the CPU's
     SIMD width; with inexact weights, two equal overlaps could compare unequal on one machine and not another)."""
     pad = np.pad(core.astype(np.uint8), 1)
     d = np.round(cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1] * 4.0) / 4.0
-    w = np.where(core, np.minimum(1.0 + DEPTH_SLOPE * np.maximum(d - 1.0, 0.0), DEPTH_CAP), 0.0)
+    w = np.where(core, np.minimum(1.0 + slope * np.maximum(d - 1.0, 0.0), cap), 0.0)
     return w.astype(np.float32)
 
 
@@ -98,13 +93,16 @@ class Separator:
         placeable: indices of the objects that take part (all placed in the layouts given).
         charge: called with the work of every DFT (its grid cells), for the caller's budget.
         yaw_samples: yaws tried per move besides the object's current one.
-        local_p: share of the moves that are local (default ``LOCAL_P``).
-        radius: reach of a local move in cells (default ``LOCAL_RADIUS`` x the grid's rows, at least 4).
+        local_p: share of the moves that are local (default ``config.local_p``).
+        radius: reach of a local move in cells (default ``config.local_radius`` x the grid's rows, at least 4).
+        config: the tuning.
     """
 
-    def __init__(self, engine: FeasibilityEngine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]], rank: dict[int, int],
-                 placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3,
-                 local_p: float = LOCAL_P, radius: int | None = None) -> None:
+    def __init__(self, engine: FeasibilityEngine, base: np.ndarray, kernels: Sequence[Sequence[Kernel]],
+                 rank: dict[int, int], placeable: list[int], charge: Callable[[float], None], yaw_samples: int = 3,
+                 local_p: float | None = None, radius: int | None = None,
+                 config: SeparatorConfig | None = None) -> None:
+        self.cfg = cfg = config or SeparatorConfig()
         self.eng = engine
         self.base = base
         self.kernels = kernels
@@ -128,8 +126,8 @@ class Separator:
         # no finger zones: every hit is the core dilated by the gap, a pair overlaps whichever way it is measured,
         # so a move weighs every other object's depth against its own hit (one channel, one DFT less per yaw)
         self.symmetric = all(k.fingers is None for ks in kernels for k in ks)
-        self.local_p = local_p
-        self.radius = max(4, int(round(LOCAL_RADIUS * engine.grid_shape[0]))) if radius is None else radius
+        self.local_p = cfg.local_p if local_p is None else local_p
+        self.radius = max(4, int(round(cfg.local_radius * engine.grid_shape[0]))) if radius is None else radius
 
     # -- pieces ------------------------------------------------------------------------------------------------
     def spec(self, k: Kernel, part: str) -> np.ndarray:
@@ -142,7 +140,7 @@ class Separator:
     def depth(self, k: Kernel) -> np.ndarray:
         d = self._depth.get(id(k))
         if d is None:
-            d = self._depth[id(k)] = depth_weights(k.core)
+            d = self._depth[id(k)] = depth_weights(k.core, self.cfg.depth_slope, self.cfg.depth_cap)
             self._keep.append(k)
         return d
 
@@ -235,8 +233,7 @@ class Separator:
         k0 = cur.kernel
         return [k0] + [base[int(j)] for j in rng.choice(len(base), size=n, replace=False) if base[int(j)] is not k0]
 
-    @staticmethod
-    def _least(cost: np.ndarray, k: Kernel, r_lo: int, c_lo: int) -> tuple[float, int, int]:
+    def _least(self, cost: np.ndarray, k: Kernel, r_lo: int, c_lo: int) -> tuple[float, int, int]:
         """(score, r0, c0) of the best top-left position in ``cost`` (float (nr, nc), weighted overlaps of the
         positions from (r_lo, c_lo)): overlaps under 0.5 count as none (DFT noise), then the left bias and, among
         equals, the lower row."""
@@ -244,7 +241,7 @@ class Separator:
         score[cost < 0.5] = 0.0
         cols = np.arange(c_lo, c_lo + cost.shape[1]) + k.bbox[1]
         rows = np.arange(r_lo, r_lo + cost.shape[0]) + k.bbox[3]
-        score += LEFT_BIAS * cols[None, :]
+        score += self.cfg.left_bias * cols[None, :]
         score -= 1e-6 * rows[:, None]
         j = int(np.argmin(score))
         rr, cc = divmod(j, score.shape[1])
@@ -344,7 +341,7 @@ class Separator:
         C1 = max(sp[4] - 1 + sp[0].shape[1] for sp in spans)
         ge, gl = self._others(lay, i, R0, R1, C0, C1)
         walls = None if eng.tray.walls_are_box else eng.walls[R0:R1, C0:C1].astype(np.float32)
-        self.charge(LOCAL_FIXED + LOCAL_PER_OBJECT * len(self.placeable))
+        self.charge(self.cfg.local_fixed + self.cfg.local_per_object * len(self.placeable))
         best: tuple[float, Kernel, int, int] | None = None
         for k, r_lo, r_hi, c_lo, c_hi in spans:
             kh, kw = k.shape
@@ -356,7 +353,7 @@ class Separator:
                 cells *= 2
             if walls is not None:
                 cost += np.float32(BIG) * cv2.matchTemplate(walls[win], self._f32(k, "core"), cv2.TM_CCORR)
-            self.charge(LOCAL_WORK * cells)
+            self.charge(self.cfg.local_work * cells)
             v, r, c = self._least(cost, k, r_lo, c_lo)
             if best is None or v < best[0]:
                 best = (v, k, r, c)
@@ -375,10 +372,12 @@ class Separator:
     def separate(self, lay: Layout, limit: int, rng: np.random.Generator, out_of_work: Callable[[], bool],
                  strikes: int | None = None, no_improve: int | None = None) -> tuple[Layout, bool]:
         """Remove the overlaps of ``lay`` under ``limit``. Returns (least-overlap layout found, feasible). The
-        guided search starts from the last separation's pair weights times ``KEEP_W``."""
-        strikes = STRIKES if strikes is None else strikes
-        no_improve = NO_IMPROVE if no_improve is None else no_improve
-        self.w = {key: w * KEEP_W for key, w in self.w.items() if w * KEEP_W > 1.0}
+        guided search starts from the last separation's pair weights times ``keep_w``."""
+        cfg = self.cfg
+        strikes = cfg.strikes if strikes is None else strikes
+        no_improve = cfg.no_improve if no_improve is None else no_improve
+        keep = cfg.keep_w
+        self.w = {key: w * keep for key, w in self.w.items() if w * keep > 1.0}
         _, _, total = self.losses(lay)
         best, best_total = lay.copy(), total
         for _ in range(strikes):
@@ -402,9 +401,9 @@ class Separator:
                 per, pairs, total = self.losses(lay)
                 for key in set(self.w) | set(pairs):  # guided local search weights
                     if key in pairs:
-                        self.w[key] = min(self.w.get(key, 1.0) * W_UP, W_MAX)
+                        self.w[key] = min(self.w.get(key, 1.0) * cfg.w_up, cfg.w_max)
                     else:
-                        self.w[key] = max(1.0, self.w[key] * W_DECAY)
+                        self.w[key] = max(1.0, self.w[key] * cfg.w_decay)
                 if total < strike_best:
                     strike_best, stall = total, 0
                     if total < best_total:
