@@ -102,47 +102,14 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
         o = objs[i]
         if o.reason or not o.kernels:
             continue
-        later = [j for j in placed if rank[j] > rank[i]]
-        earlier_g = later_f = None
-        if later:
-            earlier_g = base.copy()
-            later_f = np.zeros(full.grid_shape, dtype=bool)
-            for j in placed:
-                v = layout.placement(j)
-                if rank[j] < rank[i]:
-                    earlier_g[v.window] |= v.kernel.core
-                elif v.kernel.fingers is not None:
-                    later_f[v.window] |= v.kernel.fingers
-        choice: Choice | None = None
+        earlier_g, later_f = _clearance(layout, placed, rank, i, base)
         bounds = None
         if pool is not None and tol is not None:
             pool.coarse.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
             bounds = [pool.coarse.reach(k) for k in o.kernels]
             if all(b is None for b in bounds):
                 continue  # fits nowhere for sure
-        engines = [full]
-        overhang = max(k.shape[1] - k.bbox[1] for k in o.kernels)
-        if pool is not None and tol is not None and bounds is not None:
-            width = min(k.bbox[1] - k.bbox[0] for k in o.kernels)
-            need = used_hi + width
-            # the coarse bound of the best yaw is a few cells (the coarse factor, twice) below its exact reach
-            reach = max(min(b for b in bounds if b is not None), used_hi) + 2 * pool.coarse.f + 2
-            eng = pool.crop(min(need, reach) + tol + overhang + 1)
-            if eng is not full:
-                engines = [eng, full]
-        for eng in engines:
-            eng.set_state(base | cores, earlier=earlier_g, later_fingers=later_f)
-            if bounds is None:
-                feas = [eng.feasible(k) for k in o.kernels]
-            else:
-                feas = _pruned_queries(eng, o.kernels, bounds, used_hi, tol)
-            choice = choose(eng, feas, PackState(used_hi=used_hi))
-            if eng is full:
-                break
-            if choice is not None:
-                new_len = max(used_hi, choice.c0 + choice.kernel.bbox[1])
-                if new_len + tol <= eng.cols - overhang:
-                    break  # provably the whole tray's answer
+        choice = _choose(full, pool, o.kernels, bounds, base | cores, earlier_g, later_f, used_hi, choose, tol)
         if choice is None:
             continue
         k, r0, c0 = choice.kernel, choice.r0, choice.c0
@@ -152,6 +119,59 @@ def construct(objs: Sequence[ObjectKernels], build: Sequence[int], rank: dict[in
         layout[i] = Placed(k, r0, c0)
         placed.append(i)
     return layout
+
+
+def _clearance(layout: Layout, placed: list[int], rank: dict[int, int], i: int,
+               base: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The finger clearance of placing object ``i`` among the ``placed`` ones when some of them are executed after
+    it: (what its fingers must avoid: pre-occupied cells and the cores of objects executed earlier, the finger
+    zones of objects executed later it must leave free), padded bool grids of ``base``'s shape; (None, None)
+    when every placed object is executed earlier."""
+    if not any(rank[j] > rank[i] for j in placed):
+        return None, None
+    earlier_g = base.copy()
+    later_f = np.zeros(base.shape, dtype=bool)
+    for j in placed:
+        v = layout.placement(j)
+        if rank[j] < rank[i]:
+            earlier_g[v.window] |= v.kernel.core
+        elif v.kernel.fingers is not None:
+            later_f[v.window] |= v.kernel.fingers
+    return earlier_g, later_f
+
+
+def _choose(full: FeasibilityEngine, pool: EnginePool | None, kernels: Sequence[Kernel],
+            bounds: list[int | None] | None, objects: np.ndarray, earlier: np.ndarray | None,
+            later_fingers: np.ndarray | None, used_hi: int, choose: Any, tol: int | None) -> Choice | None:
+    """The strategy's choice among every feasible position of ``kernels`` on the tray with ``objects`` (and the
+    finger clearance ``earlier`` / ``later_fingers``). With coarse ``bounds`` (pool and Compact), a crop just wide
+    enough is asked first and its answer kept when it is provably the whole tray's."""
+    engines = [full]
+    overhang = max(k.shape[1] - k.bbox[1] for k in kernels)
+    if pool is not None and tol is not None and bounds is not None:
+        width = min(k.bbox[1] - k.bbox[0] for k in kernels)
+        need = used_hi + width
+        # the coarse bound of the best yaw is a few cells (the coarse factor, twice) below its exact reach
+        reach = max(min(b for b in bounds if b is not None), used_hi) + 2 * pool.coarse.f + 2
+        eng = pool.crop(min(need, reach) + tol + overhang + 1)
+        if eng is not full:
+            engines = [eng, full]
+    choice: Choice | None = None
+    for eng in engines:
+        eng.set_state(objects, earlier=earlier, later_fingers=later_fingers)
+        if bounds is None:
+            feas = [eng.feasible(k) for k in kernels]
+        else:
+            assert tol is not None
+            feas = _pruned_queries(eng, kernels, bounds, used_hi, tol)
+        choice = choose(eng, feas, PackState(used_hi=used_hi))
+        if eng is full:
+            break
+        if choice is not None and tol is not None:
+            new_len = max(used_hi, choice.c0 + choice.kernel.bbox[1])
+            if new_len + tol <= eng.cols - overhang:
+                break  # provably the whole tray's answer
+    return choice
 
 
 def _pruned_queries(eng: FeasibilityEngine, kernels: Sequence[Kernel], bounds: Sequence[int | None], used_hi: int,

@@ -116,22 +116,7 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
                 continue
         orient = None if free_rotation else [360.0 * j / settings.rotations for j in range(settings.rotations)]
         items.append(spyrrow.Item(str(i), [tuple(map(float, p)) for p in poly], demand=1, allowed_orientations=orient))
-    poses: dict[int, tuple[float, float, float]] = {}
-    strip_len = 0.0
-    if items:
-        inst = spyrrow.StripPackingInstance("traypack", float(strip_w), items)
-        cfg = spyrrow.StripPackingConfig(early_termination=False, total_computation_time=max(1, round(time_budget_s)),
-                                         num_workers=num_workers, seed=int(seed),
-                                         min_items_separation=float(settings.gap_mm) if settings.gap_mm > 0 else None)
-        try:
-            sol = inst.solve(cfg)
-        except (ValueError, RuntimeError) as exc:  # e.g. an outline wider than the strip at every yaw
-            raise BadInput(f"sparrow could not pack these objects ({exc})", "use --engine native") from exc
-        strip_len = float(sol.width)
-        for pi in sol.placed_items:
-            i = int(pi.id)
-            tx, ty = pi.translation
-            poses[i] = (float(tx) + m, float(ty) + m, float(pi.rotation) % 360.0)
+    poses, strip_len = _solve(spyrrow, items, strip_w, m, settings.gap_mm, time_budget_s, seed, num_workers)
     t_solve = time.perf_counter()
     for i, (x, y, yaw) in list(poses.items()):
         q = _transform(polys[i], x, y, yaw)
@@ -141,18 +126,7 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     placements = _placements(footprints, order, poses, unplaced)
     plan = Plan(tray=tray.to_json(), strategy="sparrow", order=settings.order, placements=placements, metrics={},
                 settings=settings.to_json())
-    # the raster check of our own: overlap, containment, gap (finger clearance is reported, not enforced)
-    for _ in range(len(footprints)):
-        v = check_plan(plan, footprints, tray, hand=None, gap_mm=settings.gap_mm)
-        if v.ok:
-            break
-        bad = {s.split(":")[0]: s for s in v.problems}
-        for i in list(poses):
-            if footprints[i].name in bad:
-                unplaced[i] = "failed the raster check: " + bad[footprints[i].name]
-                del poses[i]
-                break
-        plan.placements = _placements(footprints, order, poses, unplaced)
+    _drop_failing(plan, footprints, tray, settings.gap_mm, order, poses, unplaced)
     _report_fingers(plan, footprints, tray, settings)
     cells = np.zeros(tray.shape, dtype=bool)
     for p in plan.placed:
@@ -168,6 +142,45 @@ def plan_sparrow(footprints: Sequence[Footprint], tray: Tray | None = None, sett
     plan.settings["engine"] = {"name": "sparrow", "time_budget_s": time_budget_s, "seed": seed,
                                "free_rotation": free_rotation, "polygon_offset_mm": "~0.25 mask px outside the pixel squares"}
     return plan
+
+
+def _solve(spyrrow: Any, items: list, strip_w: float, margin: float, gap_mm: float, time_budget_s: float,
+           seed: int, num_workers: int) -> tuple[dict[int, tuple[float, float, float]], float]:
+    """sparrow's packing of ``items`` in a strip ``strip_w`` mm wide: per item index its pose on the tray (x, y mm,
+    yaw deg; the strip starts ``margin`` mm in from the tray's origin corner), and the strip's length (mm)."""
+    poses: dict[int, tuple[float, float, float]] = {}
+    if not items:
+        return poses, 0.0
+    inst = spyrrow.StripPackingInstance("traypack", float(strip_w), items)
+    cfg = spyrrow.StripPackingConfig(early_termination=False, total_computation_time=max(1, round(time_budget_s)),
+                                     num_workers=num_workers, seed=int(seed),
+                                     min_items_separation=float(gap_mm) if gap_mm > 0 else None)
+    try:
+        sol = inst.solve(cfg)
+    except (ValueError, RuntimeError) as exc:  # e.g. an outline wider than the strip at every yaw
+        raise BadInput(f"sparrow could not pack these objects ({exc})", "use --engine native") from exc
+    for pi in sol.placed_items:
+        tx, ty = pi.translation
+        poses[int(pi.id)] = (float(tx) + margin, float(ty) + margin, float(pi.rotation) % 360.0)
+    return poses, float(sol.width)
+
+
+def _drop_failing(plan: Plan, footprints: Sequence[Footprint], tray: Tray, gap_mm: float, order: Sequence[int],
+                  poses: dict[int, tuple[float, float, float]], unplaced: dict[int, str]) -> None:
+    """The raster check of our own (overlap, containment, gap; finger clearance is reported, not enforced): while
+    ``plan`` fails it, the first placed object the check names becomes unplaced with the check's sentence
+    (``poses``, ``unplaced`` and ``plan.placements`` updated in place)."""
+    for _ in range(len(footprints)):
+        v = check_plan(plan, footprints, tray, hand=None, gap_mm=gap_mm)
+        if v.ok:
+            break
+        bad = {s.split(":")[0]: s for s in v.problems}
+        for i in list(poses):
+            if footprints[i].name in bad:
+                unplaced[i] = "failed the raster check: " + bad[footprints[i].name]
+                del poses[i]
+                break
+        plan.placements = _placements(footprints, order, poses, unplaced)
 
 
 def _placements(footprints: Sequence[Footprint], order: Sequence[int], poses: dict[int, tuple[float, float, float]],

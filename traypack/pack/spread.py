@@ -200,16 +200,7 @@ class Spreader:
                 if oj.fingers is not None:  # j is placed after i: its fingers must miss i
                     pair(i, oi.field, j, oj.fingers, FINGER_CLEARANCE_MM, False, (i, j))
                     pair(j, oj.fingers, i, oi.field, FINGER_CLEARANCE_MM, False, (i, j))
-        if not rows:
-            z = np.zeros(0)
-            return Witnesses(z.astype(int), z.astype(int), np.zeros((0, 2)), z, z, z.astype(bool), z.astype(int), z, 0, [])
-        cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
-        # group keys: one slack per key, shared by all its soft rows
-        uniq: dict[tuple[int, int], int] = {}
-        gmap = np.array([uniq.setdefault(k, len(uniq)) for k in keys], dtype=np.int64) if keys else np.zeros(0, np.int64)
-        group = np.where(cols[6] >= 0, gmap[np.maximum(cols[6], 0)] if gmap.size else -1, -1)
-        return Witnesses(cols[0].astype(int), cols[1].astype(int), cols[2], cols[3], cols[4], cols[5].astype(bool),
-                         group.astype(int), cols[7], len(uniq), list(uniq))
+        return _stack(rows, keys)
 
     def reach(self, sigmas: float, radius: float) -> float:
         """How far (mm) from a clearance its witnesses are gathered: ``sigmas`` standard deviations of the largest
@@ -381,3 +372,18 @@ def spread(spreader: Spreader, poses: np.ndarray, budget: float, max_iter: int =
             if radius < 0.1:
                 break
     return poses, spreader.used_length(poses), modelled(w)
+
+
+def _stack(rows: list[tuple[np.ndarray, ...]], keys: list[tuple[int, int]]) -> Witnesses:
+    """The witness rows gathered by :meth:`Spreader.witnesses` (one tuple of columns per constraint, soft rows
+    numbered by their entry in ``keys``) as one :class:`Witnesses`, one slack group per distinct key."""
+    if not rows:
+        z = np.zeros(0)
+        return Witnesses(z.astype(int), z.astype(int), np.zeros((0, 2)), z, z, z.astype(bool), z.astype(int), z, 0, [])
+    cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
+    # group keys: one slack per key, shared by all its soft rows
+    uniq: dict[tuple[int, int], int] = {}
+    gmap = np.array([uniq.setdefault(k, len(uniq)) for k in keys], dtype=np.int64) if keys else np.zeros(0, np.int64)
+    group = np.where(cols[6] >= 0, gmap[np.maximum(cols[6], 0)] if gmap.size else -1, -1)
+    return Witnesses(cols[0].astype(int), cols[1].astype(int), cols[2], cols[3], cols[4], cols[5].astype(bool),
+                     group.astype(int), cols[7], len(uniq), list(uniq))
