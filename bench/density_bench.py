@@ -251,8 +251,8 @@ def esicup_footprints(path: Path, rows: int) -> tuple[list[Footprint], float, fl
     return fps, h, res, rots, total, polys
 
 
-#: ESICUP: the masks and plans on a grid FINE times finer than the search's (``--fine``; 1: one grid, the
-#: benchmark until the eleventh stop; over five seeds 4 is 0.57 points closer to sparrow's medians, docs/density.md)
+#: ESICUP: the masks and plans on a grid FINE times finer than the search's (``--fine``; 1: one grid; why 4:
+#: bench/results/density_history.md)
 FINE = 4
 #: ESICUP search grids: at most this many cells (rows x the strip length at 85% density), see the module docstring
 MAX_GRID = 260_000
@@ -354,7 +354,7 @@ def main() -> None:
                     help="ESICUP: seeds S..S+workers-1 (S: --first-seed) in parallel processes, the best kept "
                          "(sparrow as many threads)")
     ap.add_argument("--first-seed", type=int, default=0,
-                    help="ESICUP: the first seed (seeds S..S+workers-1; docs/density.md's tables use 0)")
+                    help="ESICUP: the first seed (seeds S..S+workers-1; the tuning was chosen on 0)")
     ap.add_argument("--fine", type=int, default=FINE,
                     help="ESICUP: masks and plans on a grid this many times finer than the search's (1: one grid)")
     ap.add_argument("--instances", default=",".join(PUBLISHED), help="ESICUP instances, comma-separated")
