@@ -15,11 +15,11 @@ from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_tray_size
 from traypack.pack.fine import search_factor
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
-from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
 from traypack.pack.risk import DEFAULT_TRIALS, plan_risk
 from traypack.pack.robot import resolve_robot
 from traypack.pack.safe import RiskSettings, plan_with_risk
+from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
 from traypack.plan import Plan, dumps_plan, write_atomic

@@ -8,13 +8,13 @@ import pytest
 from tests.test_feasibility import blob_scene, random_blob
 from traypack.footprint import Footprint
 from traypack.pack.coarse import CoarseBound, coarse_grid, coarse_kernel
+from traypack.pack.construct import EnginePool, construct
 from traypack.pack.feasibility import FeasibilityEngine
 from traypack.pack.hand import Hand
-from traypack.pack.construct import EnginePool, construct
 from traypack.pack.kernels import build_kernels, pad_for
 from traypack.pack.raster import yaws
-from traypack.pack.strategies import Compact
 from traypack.pack.settings import PackSettings
+from traypack.pack.strategies import Compact
 from traypack.pack.tray import Tray
 
 

@@ -30,8 +30,8 @@ def blob_scene(seed: int, hand: Hand | None, tray: Tray, sizes: tuple[int, int],
     from traypack.pack.construct import EnginePool
     from traypack.pack.kernels import build_kernels
     from traypack.pack.order import execution_order
-    from traypack.pack.settings import PackSettings
     from traypack.pack.raster import yaws
+    from traypack.pack.settings import PackSettings
 
     rng = np.random.default_rng(seed)
     fps = [Footprint(f"o{i}", random_blob(rng, int(rng.integers(*sizes))), 1.0, float(rng.integers(20, 200)))

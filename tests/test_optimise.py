@@ -132,9 +132,9 @@ def test_cli_options(tmp_path) -> None:
 
 def test_long_side_along_x_family() -> None:
     """The order search's second decoder keeps, per object, only the yaws that lay it long side along x."""
-    from traypack.pack.search.order_search import long_side_along_x
     from traypack.pack.kernels import build_kernels
     from traypack.pack.raster import yaws
+    from traypack.pack.search.order_search import long_side_along_x
 
     tray = Tray(300.0, 200.0)
     box = Footprint("box", rect_mask(20, 70), 1.0, 10.0)  # long side along the mask's rows (y) at yaw 0

@@ -10,8 +10,8 @@ from tests.conftest import disc_mask, rect_mask
 from traypack.footprint import Footprint
 from traypack.pack.feasibility import FeasibilityEngine, exact_ok
 from traypack.pack.hand import Hand
-from traypack.pack.layout import Layout, Placed
 from traypack.pack.kernels import build_kernels, pad_for
+from traypack.pack.layout import Layout, Placed
 from traypack.pack.raster import yaws
 from traypack.pack.separator import BIG, Separator, SeparatorConfig, depth_weights
 from traypack.pack.settings import PackSettings

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from traypack.pack.coarse import CoarseBound
-from traypack.pack.feasibility import Feasible, FeasibilityEngine
+from traypack.pack.feasibility import FeasibilityEngine, Feasible
 from traypack.pack.kernels import ObjectKernels
 from traypack.pack.layout import Layout, Placed
 from traypack.pack.raster import Kernel

@@ -34,6 +34,7 @@ from traypack.pack.search.terminator import Terminator
 from traypack.pack.separator import Separator
 from traypack.pack.tray import Tray
 
+
 def search_factor(search_res_mm: float | None, tray_res_mm: float) -> int:
     """K: search cells are K x K tray cells. 1 when ``search_res_mm`` is None or the tray's own resolution.
     BadInput when it is not a whole multiple (within 1e-6) of the tray's resolution."""
@@ -124,7 +125,8 @@ class _Canvas:
                 later[dst] += self.part(kj, "hit")[src]
         cost = cv2.matchTemplate(earlier, self.part(kern, "hit"), cv2.TM_CCORR)
         cost += cv2.matchTemplate(later + self.walls[ra:rb, ca:cb], self.part(kern, "core"), cv2.TM_CCORR)
-        return np.nonzero(cost < 0.5)
+        rr, cc = np.nonzero(cost < 0.5)
+        return rr, cc
 
 
 def slide(engine: FeasibilityEngine, layout: Layout, rank: dict[int, int], k: int,

@@ -34,6 +34,7 @@ from traypack.pack.strategies import Compact, bottom_left, first_fit
 from traypack.pack.tray import Tray
 from traypack.plan import Placement, Plan
 
+
 def plan_objects(footprints: Sequence[Footprint], tray: Tray | None = None,
                  settings: PackSettings | None = None) -> Plan:
     """Plan ``footprints`` onto ``tray`` (default 370 x 290 mm at 1 mm/px) with ``settings``."""
