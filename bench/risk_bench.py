@@ -15,9 +15,10 @@ For each case and each placement error sigma (yaw sigma 0.2 deg per mm of sigma:
 
 Both plans' risk is measured again by an independent re-rasterising Monte-Carlo (``independent``: every perturbed
 footprint re-rasterised on a padded tray grid with the plan checker's cell-centre rule, fresh draws). The cases:
-the seven YCB objects of the issue (../shared/ycb/masks) with the HSR hand and with none, and capacity draw d =
-0..draws-1 of ``bench/density_bench.py`` (40 objects drawn with ``numpy.random.default_rng(1000 + d)``), of which
-the first ``--objects`` (6) are planned with the HSR hand. The figures go to stdout and to
+the seven YCB objects of the issue (../shared/ycb/masks) with the HSR hand and with none, and ``--draws`` capacity
+draws of ``bench/density_bench.py`` (draw d: 40 objects drawn with ``numpy.random.default_rng(1000 + d)``), of
+each the first ``--objects`` (6) objects the HSR hand can hold, planned with the HSR hand (a draw whose objects
+do not all fit on the tray even without error is skipped for the next). The figures go to stdout and to
 ``bench/results/risk_bench.txt``.
 """
 
@@ -35,7 +36,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.ycb_data import load_ycb  # noqa: E402
 from traypack.footprint import Footprint  # noqa: E402
-from traypack.pack import HSR, PackSettings, Tray  # noqa: E402
+from traypack.pack import HSR, PackSettings, Tray, plan_objects  # noqa: E402
 from traypack.pack.fields import footprint_field  # noqa: E402
 from traypack.pack.optimise import optimise  # noqa: E402
 from traypack.pack.risk import PlacementError, plan_risk  # noqa: E402
@@ -165,10 +166,16 @@ def main() -> None:
         rows += case("seven YCB objects, no hand", seven, None, sigmas, args.budget, args.max_risk, out)
     if "draws" in parts:
         names = sorted(all_fps)
-        for d in range(args.draws):
+        done, d = 0, 0
+        while done < args.draws:
             seq = [all_fps[names[i]] for i in np.random.default_rng(1000 + d).integers(len(names), size=40)]
-            rows += case(f"draw {d}, first {args.objects}, HSR", seq[: args.objects], HSR, sigmas, args.budget,
-                         args.max_risk, out)
+            d += 1
+            held = [f for f in seq if HSR.grasp(f)[2] is None][: args.objects]  # objects the HSR can hold
+            plain = plan_objects(held, Tray(), PackSettings(hand=HSR))
+            if len(held) < args.objects or plain.metrics["placed"] < len(held):
+                continue  # a draw whose objects do not all fit even without error
+            rows += case(f"draw {d - 1}, {args.objects} held, HSR", held, HSR, sigmas, args.budget, args.max_risk, out)
+            done += 1
     for s in sorted({r["sigma"] for r in rows}):
         rs = [r for r in rows if r["sigma"] == s and not math.isnan(r["a"]) and not math.isnan(r["b"])]
         if rs:

@@ -333,19 +333,21 @@ def _candidates_for(ctx: _Context, footprints: list[Footprint], t_end: float) ->
 
     k = 0
     if ok(probe(0)):
-        # a constructive plan well inside the bound: the rungs below may still meet it
-        while k > -6 and probe(k).risk.p_either_upper95 <= 0.3 * bound and time.perf_counter() < t_end:
+        # the rungs below may still meet it: k is the lowest rung whose constructive plan does
+        while k > -6 and ok(probe(k - 1)) and time.perf_counter() < t_end:
             k -= 1
     else:
         while k < 10 and not ok(probe(k)) and probe(k).placed == len(footprints) and time.perf_counter() < t_end:
             k += 1
     # 2. the search at the crossing rung and the one below it
     out: list[Candidate] = list(probes.values())
-    jobs = []
+    jobs: list[tuple[float, float, float, int]] = []
     for dk, seeds in SEARCH_RUNGS:
         kk = k + dk
         gap, margin = _rung(sub, tau0 + TAU_STEP * kk)
-        jobs += [(kk, gap, margin, ctx.seed + j) for j in range(seeds)]
+        # rungs that round to the same clearances are searched once
+        jobs += [(kk, gap, margin, ctx.seed + j) for j in range(seeds)
+                 if not any(g == gap and m == margin and sd == ctx.seed + j for _, g, m, sd in jobs)]
     raw: list[Candidate] = []
     for (kk, gap, margin, seed), p in zip(jobs, _search_all(sub, footprints, jobs, t_end), strict=False):
         c = Candidate(f"rung {kk:g} (gap {gap:g}, margin {margin:g}) seed {seed}", p,
