@@ -6,6 +6,7 @@ import typer
 
 from cli import collect_cmd, db_cmd, demo_cmd, frames_cmd, pack_cmd
 from cli import report_cmd
+from cli.common import OneLineGroup, check_floats
 
 app = typer.Typer(
     name="traypack",
@@ -13,6 +14,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=OneLineGroup,
 )
 
 db_cmd.register(app)
@@ -21,6 +23,7 @@ collect_cmd.register(app)
 frames_cmd.register(app)
 demo_cmd.register(app)
 report_cmd.register(app)
+check_floats(app)
 
 
 def main() -> None:

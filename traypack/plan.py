@@ -20,13 +20,17 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from traypack.errors import BadInput
+from traypack.inputs.documents import read_json
+from traypack.inputs.plan_schema import check_plan_document
+from traypack.outputs import write_atomic
+
+__all__ = ["SCHEMA", "Placement", "Plan", "check_plan_masks", "dumps_plan", "read_json_file", "read_plan", "write_atomic",
+           "write_plan"]
 
 if TYPE_CHECKING:
     from traypack.footprint import Footprint
@@ -94,13 +98,9 @@ class Plan:
         }
 
     @classmethod
-    def from_json(cls, d: Any) -> Plan:
-        if not isinstance(d, dict) or d.get("schema") != SCHEMA:
-            got = d.get("schema") if isinstance(d, dict) else type(d).__name__
-            raise BadInput(f"not a traypack plan (schema {got!r}, expected {SCHEMA!r})", "pass a plan.json written by `traypack pack`")
-        for k in ("tray", "placements", "metrics"):
-            if k not in d:
-                raise BadInput(f"plan has no '{k}'", "pass a plan.json written by `traypack pack`")
+    def from_json(cls, d: Any, source: str = "plan") -> Plan:
+        """The plan in the parsed document ``d``, schema-checked (:mod:`traypack.inputs.plan_schema`)."""
+        check_plan_document(d, source)
         return cls(
             tray=d["tray"], strategy=d.get("strategy", ""), order=d.get("order", ""),
             placements=[Placement.from_json(p) for p in d["placements"]], metrics=d["metrics"],
@@ -109,24 +109,12 @@ class Plan:
 
 
 def dumps_plan(plan: Plan) -> str:
-    """The plan as pretty, stable JSON text (keys in a fixed order, floats as computed)."""
-    return json.dumps(plan.to_json(), indent=2) + "\n"
-
-
-def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename: never half-written."""
-    p = Path(path)
-    if not p.parent.exists():
-        raise BadInput(f"folder {p.parent} does not exist", "create it or pass another output path")
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    """The plan as pretty, stable JSON text (keys in a fixed order, floats as computed); a non-finite number in
+    the plan is BadInput (JSON has no NaN or infinity)."""
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        return json.dumps(plan.to_json(), indent=2, allow_nan=False) + "\n"
+    except ValueError as exc:
+        raise BadInput(f"the plan holds a non-finite number ({exc})", "check the inputs it was made from") from exc
 
 
 def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
@@ -137,20 +125,14 @@ def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
 def read_json_file(path: str | os.PathLike[str], what: str, missing_fix: str, invalid_fix: str) -> Any:
     """The parsed JSON document at ``path``; a missing file or one that is not UTF-8 JSON is bad input, with
     ``what`` naming the file ("plan", "poses") and the two fixes to suggest."""
-    p = Path(path)
-    if not p.is_file():
-        raise BadInput(f"no {what} file {p}", missing_fix)
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p} is not valid JSON ({exc})", invalid_fix) from exc
+    return read_json(path, what, missing_fix, invalid_fix)
 
 
 def read_plan(path: str | os.PathLike[str]) -> Plan:
-    """Read plan.json; a missing or malformed file is bad input."""
+    """Read plan.json; a missing, malformed or schema-breaking file is bad input."""
     d = read_json_file(path, "plan", "write one with `traypack pack ... --out plan.json`",
                        "pass a plan.json written by `traypack pack`")
-    return Plan.from_json(d)
+    return Plan.from_json(d, str(path))
 
 
 def check_plan_masks(plan: Plan, footprints: Mapping[str, Footprint], what: str = "the plan",

@@ -103,10 +103,15 @@ def render_plan(plan: Plan, footprints: Mapping[str, Footprint], px_per_mm: floa
     return img
 
 
-def write_png(path: str, rgb: np.ndarray) -> None:
-    """Write an RGB image atomically as PNG."""
-    from traypack.plan import write_atomic
-
+def encode_png(rgb: np.ndarray) -> bytes:
+    """An RGB image (H, W, 3) uint8 as PNG bytes."""
     ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 6])
     assert ok
-    write_atomic(path, buf.tobytes())
+    return buf.tobytes()
+
+
+def write_png(path: str, rgb: np.ndarray) -> None:
+    """Write an RGB image atomically as PNG."""
+    from traypack.outputs import write_atomic
+
+    write_atomic(path, encode_png(rgb))

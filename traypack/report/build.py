@@ -22,9 +22,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from traypack.errors import BadInput
 from traypack.footprint import Footprint
-from traypack.plan import Plan, dumps_plan, write_atomic
+from traypack.outputs import Outputs
+from traypack.plan import Plan, dumps_plan
 from traypack.render import render_plan
 from traypack.report import html as H
 from traypack.report.actual import ActualResult, figure6
@@ -132,23 +132,22 @@ class Report:
     def html(self) -> str:
         return self.page.render()
 
-    def write(self, out: Path) -> list[Path]:
-        """Create ``out`` (its parent must exist) and write every file; report.html last. Returns the paths."""
-        out = Path(out)
-        if out.exists() and not out.is_dir():
-            raise BadInput(f"--out {out} is a file", "pass a folder for the report")
-        if not out.parent.exists():
-            raise BadInput(f"folder {out.parent} does not exist", "create it or pass another --out")
-        out.mkdir(exist_ok=True)
-        paths = []
+    def folder_files(self) -> dict[str, bytes]:
+        """Every file of the report folder by name (pictures, report.json, report.html last)."""
         files = dict(self.files)
         files["report.json"] = (json.dumps(self.data, indent=2, default=_json_default) + "\n").encode()
-        for name, data in files.items():
-            write_atomic(out / name, data)
-            paths.append(out / name)
-        write_atomic(out / "report.html", self.html())
-        paths.append(out / "report.html")
-        return paths
+        files["report.html"] = self.html().encode("utf-8")
+        return files
+
+    def add_to(self, outputs: Outputs, out: Path, option: str = "--out") -> None:
+        """Add the report folder ``out`` (created if needed, its parent must exist) to a command's outputs."""
+        outputs.add_folder(Path(out), self.folder_files(), option)
+
+    def write(self, out: Path) -> list[Path]:
+        """Create ``out`` (its parent must exist) and write every file, all or none. Returns the paths."""
+        outputs = Outputs()
+        self.add_to(outputs, out)
+        return outputs.commit()
 
 
 def _json_default(o: Any) -> Any:
