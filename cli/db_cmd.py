@@ -9,11 +9,15 @@ from typing import Annotated
 import typer
 
 from cli.common import DbOption, handles_bad_input
-from traypack.db import MaskDB, export_folder, import_folder, resolve_db_path
+from traypack.db import MaskDB, export_folder, import_folder, read_folder, resolve_db_path
+from traypack.db.store import check_footprint
 from traypack.db.folder import prompt_from_name
 from traypack.errors import BadInput
 from traypack.footprint import Footprint, decode_mask_png
-from traypack.plan import write_atomic
+from traypack.inputs.images import read_mask_bytes
+from traypack.inputs.names import check_name
+from traypack.inputs.paths import check_output_file
+from traypack.outputs import write_atomic
 
 db_app = typer.Typer(help="The mask DB: one SQLite file of object footprints.", no_args_is_help=True)
 
@@ -44,12 +48,14 @@ def add(
     replace: Annotated[bool, typer.Option("--replace", help="Replace an object of the same name.")] = False,
     db: DbOption = None,
 ) -> None:
-    """Add one object from a PNG mask."""
+    """Add one object from a PNG mask. The name: 1-100 letters, digits, _ - . +, starting with a letter or digit."""
+    check_name(name, "object name")
     if not mask.is_file():
         raise BadInput(f"no mask file {mask}", "pass the PNG with --mask")
-    m = decode_mask_png(mask.read_bytes(), what=f"mask {mask}")
+    m = decode_mask_png(read_mask_bytes(mask, "mask"), what=f"mask {mask}")
     fp = Footprint(name=name, mask=m, mm_per_px=mm_per_px, height_mm=height_mm, ycb_id=ycb_id,
                    prompt=prompt or prompt_from_name(name), provenance={"source_path": str(mask)})
+    check_footprint(fp)
     with MaskDB.create(db) as d:
         row = d.add(fp, replace=replace)
     typer.echo(f"added {row.name}: {row.mask_width}x{row.mask_height} px at {row.mm_per_px} mm/px, "
@@ -64,8 +70,9 @@ def import_(
     db: DbOption = None,
 ) -> None:
     """Import a folder of masks (all or nothing)."""
+    items = read_folder(folder)  # every check before the DB is opened
     with MaskDB.create(db) as d:
-        names = import_folder(d, folder, replace=replace)
+        names = import_folder(d, items, replace=replace)
         typer.echo(f"imported {len(names)} objects into {d.path} ({len(d)} in all)")
 
 
@@ -98,6 +105,8 @@ def show(
     db: DbOption = None,
 ) -> None:
     """Show one object's metadata; optionally write its mask PNG."""
+    if out is not None:
+        check_output_file(out, "--out")
     with MaskDB.open(db) as d:
         row = d.row(name)
     fp = row.footprint()
@@ -115,13 +124,26 @@ def show(
 @handles_bad_input
 def export(
     folder: Annotated[Path, typer.Argument(help="New or empty folder to write PNGs and index.csv into.")],
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace a non-empty folder.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an earlier export in FOLDER (only the unchanged files it wrote, listed in its .traypack-export).")] = False,
     db: DbOption = None,
 ) -> None:
-    """Export every object to a folder that `db import` reads back losslessly."""
+    """Export every object to a folder that `db import` reads back losslessly (marked with .traypack-export)."""
     with MaskDB.open(db) as d:
         names = export_folder(d, folder, overwrite=overwrite)
     typer.echo(f"exported {len(names)} objects to {folder}")
+
+
+@db_app.command("rename")
+@handles_bad_input
+def rename(
+    old: Annotated[str, typer.Argument(help="Current object name.")],
+    new: Annotated[str, typer.Argument(help="New name: 1-100 letters, digits, _ - . +, starting with a letter or digit.")],
+    db: DbOption = None,
+) -> None:
+    """Rename one object (e.g. one whose name an older traypack accepted but the name rule does not)."""
+    with MaskDB.open(db) as d:
+        d.rename(old, new)
+    typer.echo(f"renamed {old!r} to {new}")
 
 
 @db_app.command("rm")

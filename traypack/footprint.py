@@ -30,25 +30,57 @@ def encode_mask_png(mask: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+MAX_NOT_BINARY = 0.05  # largest share of a mask's pixels that may be neither black nor its one "on" level
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
 def decode_mask_png(data: bytes, what: str = "mask") -> np.ndarray:
     """Decode PNG bytes into a boolean mask (H, W); any non-zero pixel (of any channel) is object.
 
-    Raises BadInput for bytes that are not a PNG image or that hold an empty (all-zero) mask.
+    Raises BadInput for bytes that are not a PNG image, an image larger than
+    :data:`traypack.inputs.sizing.MAX_MASK_PIXELS` (checked from the header, before decoding), an image that is
+    not a mask (a colour image, or one where more than :data:`MAX_NOT_BINARY` of the pixels are grey levels
+    between black and the "on" level: a photo) or an empty (all-zero) mask. An alpha channel that is not fully
+    opaque is the mask.
     """
+    from traypack.inputs.images import check_pixels, image_info
+    from traypack.inputs.sizing import MAX_MASK_PIXELS
+
     if not data:
         raise BadInput(f"{what} is empty (0 bytes)", "give a PNG file with the object in white on black")
+    if not data.startswith(PNG_SIGNATURE):
+        raise BadInput(f"{what} is not a PNG file", "give a PNG file with the object in white on black")
+    try:
+        info = image_info(data, what)
+    except BadInput:
+        raise BadInput(f"{what} is not a readable PNG image", "give a PNG file with the object in white on black") from None
+    check_pixels(info, what, MAX_MASK_PIXELS)
     arr = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(arr, cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise BadInput(f"{what} is not a readable PNG image", "give a PNG file with the object in white on black")
+    fix = "give a black-and-white mask (object white, background black); segment photos with `traypack collect`"
     if img.ndim == 3:
         if img.shape[2] == 4:  # a transparent background counts as background
             alpha = img[:, :, 3] > 0
-            mask = alpha & (img[:, :, :3].max(axis=2) > 0) if alpha.all() else alpha
-        else:
-            mask = img.max(axis=2) > 0
+            if not alpha.all():
+                return _non_empty(alpha, what)
+        colour = img[:, :, :3]
+        spread = colour.max(axis=2).astype(np.int16) - colour.min(axis=2)
+        if np.count_nonzero(spread > 8) > MAX_NOT_BINARY * spread.size:
+            raise BadInput(f"{what} is a colour image, not a mask", fix)
+        grey = colour.max(axis=2)
     else:
-        mask = img > 0
+        grey = img
+    top = grey.max()
+    between = np.count_nonzero((grey != 0) & (grey != top))
+    if between > MAX_NOT_BINARY * grey.size:
+        raise BadInput(f"{what} is not a mask: {100 * between / grey.size:.0f}% of its pixels are grey levels "
+                       "between black and white (a photo?)", fix)
+    return _non_empty(grey > 0, what)
+
+
+def _non_empty(mask: np.ndarray, what: str) -> np.ndarray:
     if not mask.any():
         raise BadInput(f"{what} has no object pixels (all black)", "give a mask with the object in white")
     return mask
