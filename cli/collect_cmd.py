@@ -25,6 +25,9 @@ from traypack.collect.pipeline import collect as run_collect
 from traypack.db import resolve_db_path
 from traypack.db.folder import prompt_from_name
 from traypack.errors import BadInput
+from traypack.inputs.names import RULE, name_problem, suggest_name
+from traypack.inputs.numbers import integer, number
+from traypack.inputs.sizing import MAX_OBJECT_MM, MM_PER_PX_MAX, MM_PER_PX_MIN
 
 
 def register(app: typer.Typer) -> None:
@@ -82,6 +85,8 @@ def collect(
                        "use a manifest for several images")
     if manifest is not None and dir_ is None:
         raise BadInput("--manifest goes with --dir", "pass --dir DIR")
+    _check_numbers(frames, height_mm, outline_height_mm, mm_per_px, camera_height_mm, aruco_mm, resolution_mm,
+                   box_threshold, text_threshold)
 
     preloaded: dict[str, SourceImage] = {}
     bg_img = load_image(background, "background image") if background is not None else None
@@ -107,6 +112,12 @@ def collect(
                 for k, n in keys]
         check_unique(jobs)
 
+    for j in jobs:  # the name rule, before any model is loaded
+        problem = name_problem(j.name)
+        if problem is not None:
+            better = suggest_name(j.name)
+            raise BadInput(f"object name from {j.image}: {problem}",
+                           RULE + (f"; pass --name {better} or name it in the manifest" if better else ""))
     cam = read_camera_file(camera) if camera is not None else None
     cfg = CollectConfig(
         mm_per_px=mm_per_px, camera=cam, camera_height_mm=camera_height_mm, aruco_mm=aruco_mm,
@@ -149,6 +160,27 @@ def collect(
         for o in failed:
             typer.echo(f"  {o.name} ({o.image}): {o.reason}", err=True)
         raise typer.Exit(1)
+
+
+def _check_numbers(frames: int, height_mm: float | None, outline_height_mm: float | None, mm_per_px: float | None,
+                   camera_height_mm: float | None, aruco_mm: float | None, resolution_mm: float,
+                   box_threshold: float | None, text_threshold: float | None) -> None:
+    """Every number option in its documented range (before any image is read)."""
+    integer(frames, "--frames", ge=1, le=1000)
+    if height_mm is not None:
+        number(height_mm, "--height-mm", gt=0, le=MAX_OBJECT_MM, fix="pass the object's standing height in mm")
+    if outline_height_mm is not None:
+        number(outline_height_mm, "--outline-height-mm", ge=0, le=MAX_OBJECT_MM)
+    if mm_per_px is not None:
+        number(mm_per_px, "--mm-per-px", ge=MM_PER_PX_MIN, le=MM_PER_PX_MAX, fix="pass the image scale, e.g. --mm-per-px 0.5")
+    if camera_height_mm is not None:
+        number(camera_height_mm, "--camera-height-mm", gt=0, le=100_000, fix="pass the camera's height in mm, e.g. 500")
+    if aruco_mm is not None:
+        number(aruco_mm, "--aruco-mm", gt=0, le=MAX_OBJECT_MM, fix="pass the marker's side in mm, e.g. 50")
+    number(resolution_mm, "--resolution-mm", ge=MM_PER_PX_MIN, le=MM_PER_PX_MAX, fix="pass e.g. --resolution-mm 1")
+    for v, opt in ((box_threshold, "--box-threshold"), (text_threshold, "--text-threshold")):
+        if v is not None:
+            number(v, opt, ge=0, le=1, fix=f"pass a score between 0 and 1, e.g. {opt} 0.3")
 
 
 def _print_table(outcomes: list[Outcome], dry_run: bool) -> None:

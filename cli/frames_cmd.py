@@ -13,16 +13,16 @@ import typer
 
 from cli.common import DbOption, handles_bad_input
 from traypack.errors import BadInput
-from traypack.plan import read_plan, write_atomic
+from traypack.inputs.images import read_image
+from traypack.inputs.numbers import integer, number
+from traypack.inputs.paths import check_distinct, check_output_file
+from traypack.inputs.sizing import MAX_IMAGE_PIXELS
+from traypack.outputs import Outputs, write_atomic
+from traypack.plan import read_plan
 
 
 def _read_image(path: Path) -> np.ndarray:
-    if not path.is_file():
-        raise BadInput(f"no image {path}", "pass the path of a PNG/JPEG photo")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise BadInput(f"{path} is not a readable image", "pass a PNG or JPEG file")
-    return img
+    return read_image(path, "image", cv2.IMREAD_COLOR)
 
 
 def _encode_png(img: np.ndarray) -> bytes:
@@ -32,10 +32,12 @@ def _encode_png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def _check_out_dir(*paths: Path | None) -> None:
-    for p in paths:
-        if p is not None and not p.parent.exists():
-            raise BadInput(f"folder {p.parent} does not exist", "create it or pass another output path")
+def _check_outputs(*outputs: tuple[str, Path | None]) -> None:
+    """Every output a file path in an existing folder, no two the same."""
+    for option, p in outputs:
+        if p is not None:
+            check_output_file(p, option)
+    check_distinct(outputs)
 
 
 def marker(
@@ -56,9 +58,15 @@ def marker(
         tray_sheet,
     )
 
-    _check_out_dir(out)
-    if dpi <= 0 or size_mm <= 0 or margin_mm < 0:
-        raise BadInput("--size-mm and --dpi must be positive and --margin-mm not negative", "pass e.g. --size-mm 50 --dpi 300")
+    _check_outputs(("--out", out))
+    number(size_mm, "--size-mm", gt=0, le=1000, fix="pass the black square's side, e.g. --size-mm 50")
+    number(dpi, "--dpi", gt=0, le=10_000, fix="pass the printer's resolution, e.g. --dpi 300")
+    number(margin_mm, "--margin-mm", ge=0, le=1000, fix="pass e.g. --margin-mm 10")
+    if tray is None:
+        side_px = (size_mm + 2 * margin_mm) / 25.4 * dpi
+        if side_px * side_px > MAX_IMAGE_PIXELS:
+            raise BadInput(f"the page would be {side_px:.0f} x {side_px:.0f} px, more than {MAX_IMAGE_PIXELS / 1e6:g} Mpx",
+                           "lower --dpi or --size-mm")
     if tray is not None:
         if marker_id is not None:
             raise BadInput("--id and --tray both given", "pass --id N for one marker or --tray tray.yml for the sheet")
@@ -95,7 +103,12 @@ def calibrate_camera(
 
     from traypack.frames.charuco import CharucoBoardSpec, calibrate_charuco, read_images
 
-    _check_out_dir(out)
+    _check_outputs(("--out", out))
+    integer(squares_x, "--squares-x", ge=2, le=100)
+    integer(squares_y, "--squares-y", ge=2, le=100)
+    number(square_mm, "--square-mm", gt=0, le=1000)
+    number(marker_mm, "--marker-mm", gt=0, lt=square_mm, fix="pass a marker side smaller than --square-mm")
+    integer(min_corners, "--min-corners", ge=4, le=10_000)
     spec = CharucoBoardSpec(squares_x, squares_y, square_mm, marker_mm, dictionary, legacy_pattern)
     res = calibrate_charuco(read_images(charuco), spec, min_corners)
     used = sum(1 for n in res.corners_per_image.values() if n)
@@ -132,9 +145,10 @@ def localize(
     from traypack.frames.localize import localize as run_localize
     from traypack.frames.overlay import draw_overlay
 
-    _check_out_dir(out, yaml_out, overlay)
-    if clearance_mm < 0:
-        raise BadInput("--clearance-mm is negative", "pass a clearance of 0 mm or more")
+    _check_outputs(("--out", out), ("--yaml", yaml_out), ("--overlay", overlay))
+    number(clearance_mm, "--clearance-mm", ge=0, le=2000, fix="pass a clearance of 0 mm or more, e.g. 20")
+    if max_reproj_px is not None:
+        number(max_reproj_px, "--max-reproj-px", gt=0, le=1000, fix="pass a refusal threshold in pixels, e.g. 2")
     intr = read_intrinsics(camera)
     calib = read_tray_calibration(tray)
     the_plan = read_plan(plan)
@@ -142,9 +156,10 @@ def localize(
     images = [(str(p), _read_image(p)) for p in image]
     settings = LocalizeSettings(corner_refinement=corner_refinement, max_reprojection_px=max_reproj_px, clearance_mm=clearance_mm)
     loc = run_localize(images, intr, calib, the_plan, ext, settings)
-    files: list[tuple[Path, bytes | str]] = [(out, json.dumps(loc.to_json(), indent=2) + "\n")]
+    outputs = Outputs()
+    outputs.add(out, json.dumps(loc.to_json(), indent=2, allow_nan=False) + "\n", "--out")
     if yaml_out is not None:
-        files.append((yaml_out, loc.to_yaml()))
+        outputs.add(yaml_out, loc.to_yaml(), "--yaml")
     if overlay is not None:
         fps = []
         if db is not None:
@@ -157,9 +172,8 @@ def localize(
                    f"{len(loc.poses)} objects")
         img = draw_overlay(images[0][1], intr, calib, loc.T_camera_tray, loc.estimates[0].detections,
                            the_plan, fps, caption)
-        files.append((overlay, _encode_png(img)))
-    for path, data in files:
-        write_atomic(path, data)
+        outputs.add(overlay, _encode_png(img), "--overlay")
+    outputs.commit()  # every output or none
     e0 = loc.estimates[0]
     typer.echo(f"tray found: markers {', '.join(map(str, e0.used_ids))} in {len(images)} image(s), reprojection "
                f"{loc.reprojection_rms_px:.3f} px, verdict {loc.verdict}{' (' + '; '.join(loc.reasons) + ')' if loc.reasons else ''}")

@@ -11,6 +11,9 @@ import typer
 from cli.common import DbOption, handles_bad_input
 from traypack.db import MaskDB
 from traypack.errors import BadInput
+from traypack.inputs.numbers import integer, number
+from traypack.inputs.paths import check_distinct, check_output_file
+from traypack.inputs.sizing import check_plan_request
 from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_tray_size
 from traypack.pack.fine import search_factor
@@ -22,8 +25,9 @@ from traypack.pack.safe import RiskSettings, plan_with_risk
 from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
 from traypack.pack.tray import load_grid_image
-from traypack.plan import Plan, dumps_plan, write_atomic
-from traypack.render import render_plan, write_png
+from traypack.outputs import Outputs
+from traypack.plan import Plan, dumps_plan
+from traypack.render import encode_png, render_plan
 
 SIZE_RE = re.compile(r"\s*[0-9]*\.?[0-9]+\s*[xX*]\s*[0-9]*\.?[0-9]+\s*")
 
@@ -135,6 +139,17 @@ def pack(
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
     if not 1 <= workers <= MAX_WORKERS:
         raise BadInput(f"--workers must be 1..{MAX_WORKERS}, got {workers}", "pass e.g. --workers 2 (one per idle core)")
+    integer(seed, "--seed", ge=0, le=2**32 - 1)
+    number(resolution, "--resolution", gt=0, le=100, fix="pass e.g. --resolution 1 (mm per grid cell)")
+    if search_resolution is not None:
+        number(search_resolution, "--search-resolution", gt=0, le=100, fix="pass e.g. --search-resolution 2")
+    if wall_cap is not None:
+        number(wall_cap, "--wall-cap", gt=0, allow_inf=True, fix="pass seconds, or inf for no cap")
+    for path, what in ((out, "--out"), (png, "--png")):
+        if path is not None:
+            check_output_file(path, what)
+    check_distinct([("--out", out), ("--png", png)], [("--objects-file", objects_file), ("--tray-mask", tray_mask),
+                                                       ("--occupied", occupied)])
     if engine == "sparrow":
         from traypack.pack.sparrow import require_spyrrow
 
@@ -151,6 +166,8 @@ def pack(
     settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=the_hand,  # type: ignore[arg-type]
                             search_res_mm=search_resolution)
     t = resolve_tray(tray, resolution, margin_mm, tray_mask, occupied)
+    number(gap_mm, "--gap-mm", ge=0, le=max(t.length_mm, t.width_mm),
+           fix="pass a clearance like --gap-mm 2 (at most the tray's length)")
     if search_resolution is not None:
         if engine == "sparrow":
             raise BadInput("--search-resolution is the native engine's search grid", "drop it, or use --engine native")
@@ -159,11 +176,9 @@ def pack(
     if risk_aware and search_resolution is not None:
         raise BadInput("the risk-aware planner (a placement error declared) searches on one grid",
                        "drop --search-resolution, or plan without --placement-sigma-mm")
-    for path, what in ((out, "--out"), (png, "--png")):
-        if path is not None and not path.parent.exists():
-            raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
     with MaskDB.open(db) as d:
         fps = d.footprints(requested)
+    check_plan_request(t.length_mm, t.width_mm, t.mm_per_px, fps, rotations, gap_mm, settings.hand, processes=workers)
     if risk_aware:
         plan = plan_with_risk(fps, t, settings, risk, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap,
                               workers=workers)
@@ -176,11 +191,11 @@ def pack(
                                   wall_cap_s=wall_cap)
     if error.declared and "risk" not in plan.metrics:
         plan.metrics["risk"] = plan_risk(plan, fps, t, error, risk_trials, seed).to_json()
-    text = dumps_plan(plan)
-    image = render_plan(plan, {fp.name: fp for fp in fps}) if png is not None else None
-    write_atomic(out, text)
-    if image is not None and png is not None:
-        write_png(str(png), image)
+    outputs = Outputs()
+    outputs.add(out, dumps_plan(plan), "--out")
+    if png is not None:
+        outputs.add(png, encode_png(render_plan(plan, {fp.name: fp for fp in fps})), "--png")
+    outputs.commit()  # every output or none
     print_plan_summary(plan)
     typer.echo(f"wrote {out}" + (f" and {png}" if png else ""))
     r = plan.metrics.get("risk")

@@ -15,6 +15,12 @@ import typer
 from cli.common import DbOption, handles_bad_input
 from traypack.errors import BadInput
 from traypack.footprint import Footprint
+from traypack.inputs.images import read_image
+from traypack.inputs.numbers import integer, number
+from traypack.inputs.paths import check_distinct, check_output_file, check_output_folder
+from traypack.inputs.plan_schema import check_poses_document
+from traypack.inputs.sizing import MAX_TRAY_MM, MAX_TRIALS, MM_PER_PX_MIN, check_grid, check_plan_request
+from traypack.outputs import Outputs
 from traypack.plan import Plan, read_json_file, read_plan
 
 
@@ -25,12 +31,8 @@ def register(app: typer.Typer) -> None:
 
 
 def read_photo(path: Path, what: str = "photo") -> np.ndarray:
-    """A photo as (H, W, 3) BGR uint8 (grey photos as (H, W)); unreadable -> BadInput."""
-    if not path.is_file():
-        raise BadInput(f"no {what} {path}", f"pass an existing image for the {what}")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise BadInput(f"{what} {path} is not a readable image", "pass a PNG or JPEG")
+    """A photo as (H, W, 3) BGR uint8 (grey photos as (H, W)); unreadable or oversized -> BadInput."""
+    img = read_image(path, what, cv2.IMREAD_UNCHANGED)
     if img.dtype != np.uint8:
         img = cv2.convertScaleAbs(img, alpha=255.0 / max(float(img.max()), 1.0))
     if img.ndim == 3 and img.shape[2] == 4:
@@ -103,10 +105,20 @@ def report(
     from traypack.report.compare import table_text
 
     args = list(items or [])
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out} is a file", "pass a folder for the report")
-    if not out.parent.exists():
-        raise BadInput(f"folder {out.parent} for --out does not exist", "create it or pass another --out")
+    check_output_folder(out, "--out")
+    number(res_mm, "--res-mm", ge=MM_PER_PX_MIN, le=100, fix="pass e.g. --res-mm 0.5 (mm per pixel)")
+    if shift_sigma_mm is not None:
+        number(shift_sigma_mm, "--shift-sigma-mm", gt=0, le=100, fix="pass the placement error in mm, e.g. 2")
+    if yaw_sigma_deg is not None:
+        number(yaw_sigma_deg, "--yaw-sigma-deg", ge=0, le=180, fix="pass the yaw error in degrees, e.g. 1")
+    number(target, "--target", ge=0, le=1, fix="pass a probability, e.g. --target 0.05")
+    number(max_gap_mm, "--max-gap-mm", ge=0, le=MAX_TRAY_MM, fix="pass e.g. --max-gap-mm 40")
+    integer(trials, "--trials", ge=1, le=MAX_TRIALS, fix=f"pass 1 to {MAX_TRIALS} trials, e.g. --trials 500")
+    integer(seed, "--seed", ge=0, le=2**32 - 1)
+    integer(rotations, "--rotations", ge=1, le=3600, fix="pass e.g. --rotations 24")
+    if gap_mm is not None:
+        number(gap_mm, "--gap-mm", ge=0, le=MAX_TRAY_MM, fix="pass a clearance like --gap-mm 2")
+    parse_hand(hand)
     plans: list[tuple[str, Plan]] = []
     names: list[str] = []
     if compare:
@@ -131,8 +143,6 @@ def report(
     if photos_in and len(photos_in) != len(plans):
         raise BadInput(f"{len(photos_in)} --actual photo(s) for {len(plans)} plan(s)",
                        "pass one --actual photo per plan.json, in the same order")
-    if trials < 1:
-        raise BadInput(f"--trials must be at least 1, got {trials}", "pass e.g. --trials 500")
     need_fps = compare or shift_sigma_mm is not None
     fps = _footprints(db, names, need_fps, "--compare" if compare else "--shift-sigma-mm")
     for label, p in plans:
@@ -155,12 +165,30 @@ def report(
     if poses is not None:
         fix = "pass a poses.json written by `traypack localize`"
         poses_doc = read_json_file(poses, "poses", fix, fix)
-
-    rep = Report("traypack report", fps, subtitle=", ".join(lbl for lbl, _ in plans) or f"comparison of {len(names)} objects")
+        check_poses_document(poses_doc, str(poses))
+    if photos_in:
+        assert calib is not None
+        check_grid(calib.length_mm, calib.width_mm, res_mm, "the rectified photo", "--res-mm")
+    comp_args = None
     if compare:
         length, width = parse_tray_size(tray_size)
-        settings = PackSettings(gap_mm=DEFAULT_GAP_MM if gap_mm is None else gap_mm, rotations=rotations, hand=parse_hand(hand))
-        comp = run_compare([fps[n] for n in names], Tray(length, width), settings)
+        gap = DEFAULT_GAP_MM if gap_mm is None else number(gap_mm, "--gap-mm", ge=0, le=max(length, width))
+        settings = PackSettings(gap_mm=gap, rotations=rotations, hand=parse_hand(hand))
+        check_plan_request(length, width, 1.0, [fps[n] for n in names], rotations, gap, settings.hand,
+                           "the comparison", fix="pass a smaller --tray-size, fewer --rotations or fewer objects")
+        comp_args = (Tray(length, width), settings)
+    if shift_sigma_mm is not None:
+        from traypack.report.robustness import settings_from_plan, tray_from_plan
+
+        for label, p in plans:
+            t, st = tray_from_plan(p), settings_from_plan(p)
+            check_plan_request(t.length_mm, t.width_mm, t.mm_per_px, [fps[x.name] for x in p.placements if x.name in fps],
+                               st.rotations, max(st.gap_mm, max_gap_mm if gap_search else 0.0), st.hand,
+                               f"the robustness report of {label}")
+
+    rep = Report("traypack report", fps, subtitle=", ".join(lbl for lbl, _ in plans) or f"comparison of {len(names)} objects")
+    if comp_args is not None:
+        comp = run_compare([fps[n] for n in names], *comp_args)
         rep.add_comparison(comp)
         for label, p in comp.plans.items():
             plans.append((label, p))
@@ -204,7 +232,7 @@ def report(
             typer.echo(line)
     if poses_doc is not None:
         rep.add_poses(poses_doc)
-    paths = rep.write(out)
+    paths = rep.write(out)  # every file or none
     typer.echo(f"wrote {len(paths)} files; report: {out / 'report.html'}")
 
 
@@ -224,28 +252,33 @@ def replan(
     """Observe the tray, keep what is on it and every still-feasible planned position, re-plan the rest.
 
     Exit 0: all placed; 1: some unplaced; 2: bad input."""
-    from traypack.plan import dumps_plan, write_atomic
-    from traypack.render import render_plan, write_png
+    from traypack.plan import dumps_plan
+    from traypack.render import encode_png, render_plan
     from traypack.report.actual import segmentation_from_mask
     from traypack.report.build import Report
     from traypack.report.feedback import observe_photo
     from traypack.report.feedback import replan as run_replan
-    from traypack.report.robustness import tray_from_plan
+    from traypack.report.robustness import settings_from_plan, tray_from_plan
 
     if (observed is None) == (observed_mask is None):
         raise BadInput("give exactly one of --observed PHOTO and --observed-mask PNG", "e.g. --observed tray.png --camera cam.yml --tray tray.yml")
-    if observed_margin_mm < 0:
-        raise BadInput("--observed-margin-mm is negative", "pass 0 or more")
+    number(observed_margin_mm, "--observed-margin-mm", ge=0, le=1000, fix="pass 0 or more mm, e.g. 1")
+    number(res_mm, "--res-mm", ge=MM_PER_PX_MIN, le=100, fix="pass e.g. --res-mm 0.5 (mm per pixel)")
     for path, what in ((out, "--out"), (png, "--png")):
-        if path is not None and not path.parent.exists():
-            raise BadInput(f"folder {path.parent} for {what} does not exist", "create it or pass another path")
-    if report_dir is not None and not report_dir.parent.exists():
-        raise BadInput(f"folder {report_dir.parent} for --report does not exist", "create it or pass another path")
+        if path is not None:
+            check_output_file(path, what)
+    if report_dir is not None:
+        check_output_folder(report_dir, "--report")
+    check_distinct([("--out", out), ("--png", png)], [("--observed", observed), ("--observed-mask", observed_mask)])
     the_plan = read_plan(plan)
     t = tray_from_plan(the_plan)
     fps = _footprints(db, [p.name for p in the_plan.placements], True, "replan")
     _check_sha(the_plan, fps, str(plan))
+    st = settings_from_plan(the_plan)
+    check_plan_request(t.length_mm, t.width_mm, t.mm_per_px, [fps[p.name] for p in the_plan.placements if p.name in fps],
+                       st.rotations, st.gap_mm, st.hand, "the re-plan")
     if observed is not None:
+        check_grid(t.length_mm, t.width_mm, res_mm, "the rectified photo", "--res-mm")
         intr, calib = _photo_inputs(camera, tray, "--observed")
         seg = observe_photo(the_plan, read_photo(observed), intr, calib, res_mm, str(observed))
     else:
@@ -255,18 +288,16 @@ def replan(
         mask = read_photo(observed_mask, "observed mask")
         seg = segmentation_from_mask(mask.max(axis=2) if mask.ndim == 3 else mask, t.length_mm, t.width_mm)
     rp = run_replan(the_plan, fps, seg, t, observed_margin_mm)
-    text = dumps_plan(rp.plan)
-    image = render_plan(rp.plan, fps) if png is not None else None
-    rep = None
+    outputs = Outputs()
+    outputs.add(out, dumps_plan(rp.plan), "--out")
+    if png is not None:
+        outputs.add(png, encode_png(render_plan(rp.plan, fps)), "--png")
     if report_dir is not None:
         rep = Report("traypack re-plan", fps, subtitle=f"{plan} observed in {observed or observed_mask}")
         rep.add_replan(rp)
         rep.add_plan("original", the_plan, "The plan being executed")
-    write_atomic(out, text)
-    if image is not None and png is not None:
-        write_png(str(png), image)
-    if rep is not None and report_dir is not None:
-        rep.write(report_dir)
+        rep.add_to(outputs, report_dir, "--report")
+    outputs.commit()  # every output or none
     typer.echo(f"on the tray: {', '.join(rp.on_tray) or 'nothing of the plan'}"
                + (f"; {len(rp.extra)} unknown object(s)" if rp.extra else ""))
     for i in rp.infeasible:

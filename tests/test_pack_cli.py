@@ -103,7 +103,7 @@ def test_bad_input(tmp_path: Path) -> None:
         (["--db", db, "small", "--rotations", "0"], "rotations"),
         (["--db", db, "small", "--strategy", "magic"], "unknown strategy"),
         (["--db", db, "small", "--hand", "robotic"], "unknown hand"),
-        (["--db", db, "small", "--resolution", "-1"], "mm_per_px"),
+        (["--db", db, "small", "--resolution", "-1"], "--resolution"),
         (["--db", db], "no objects"),
         (["--db", db, "--objects-file", tmp_path / "none.txt"], "no objects file"),
         (["--db", db, "small", "--tray-mask", tmp_path / "none.png"], "tray mask"),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import hashlib
+import io
 import os
 import re
 from dataclasses import dataclass, field
@@ -20,6 +21,8 @@ import numpy as np
 
 from traypack.db.folder import prompt_from_name
 from traypack.errors import BadInput
+from traypack.inputs.images import decode_image, read_image_bytes
+from traypack.inputs.text import read_text
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -76,10 +79,8 @@ def load_image(path: str | os.PathLike[str], what: str = "image") -> SourceImage
     p = Path(path)
     if not p.is_file():
         raise BadInput(f"no {what} file {p}", "check the path")
-    data = p.read_bytes()
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
-    if bgr is None or bgr.size == 0:
-        raise BadInput(f"{what} {p} is not a readable image", "pass a PNG or JPEG photo")
+    data = read_image_bytes(p, what)
+    bgr = decode_image(data, f"{what} {p}", cv2.IMREAD_COLOR)
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     meta: dict[str, Any] = {"source": "file", "file_mtime": _iso(p.stat().st_mtime)}
     meta["capture_time"] = _exif_time(data) or meta["file_mtime"]
@@ -221,8 +222,10 @@ def read_manifest(path: str | os.PathLike[str], default_height_mm: float | None 
     p = Path(path)
     if not p.is_file():
         raise BadInput(f"no manifest {p}", "write manifest.csv with columns file,name,prompt,height_mm")
-    with p.open(newline="", encoding="utf-8-sig") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        rows = list(csv.DictReader(io.StringIO(read_text(p, f"manifest {p}"), newline="")))
+    except csv.Error as exc:
+        raise BadInput(f"manifest {p} is not a readable CSV file ({exc})", "write it as comma-separated UTF-8 text") from exc
     if not rows:
         raise BadInput(f"manifest {p} has no rows", "list one object per row: file,name,prompt,height_mm")
     if "file" not in rows[0]:

@@ -39,6 +39,8 @@ from scipy.spatial.transform import Rotation
 
 from traypack.errors import BadInput
 from traypack.frames.markers import check_marker_id, load_dictionary
+from traypack.inputs.documents import read_yaml
+from traypack.inputs.sizing import MAX_TRAY_MM
 from traypack.frames.transforms import apply_T, make_T
 
 SCHEMA = "traypack.tray/1"
@@ -47,6 +49,7 @@ REFINEMENTS = ("none", "subpix", "contour", "apriltag")
 DEFAULT_QUIET_ZONE_MM = 10.0
 #: a marker within this distance of the floor plane (mm) lies on the floor
 FLOOR_PLANE_TOLERANCE_MM = 5.0
+MAX_ANGLE_DEG = 720.0  # largest |angle| of a marker's yaw or roll/pitch/yaw, degrees
 
 
 @dataclass(frozen=True)
@@ -180,18 +183,24 @@ def _vec(v: Any, n: int, what: str, src: str) -> list[float]:
     return [_num(x, what, src) for x in v]
 
 
+def _angles(v: list[float], what: str, src: str) -> list[float]:
+    if max(abs(a) for a in v) > MAX_ANGLE_DEG:
+        raise BadInput(f"{src}: {what} {v} is beyond +-{MAX_ANGLE_DEG:g} degrees", "give angles in degrees")
+    return v
+
+
 def _marker_rotation(m: dict[str, Any], src: str) -> Rotation:
     given = [k for k in ("yaw_deg", "rpy_deg", "quaternion_xyzw") if k in m]
     if len(given) > 1:
         raise BadInput(f"{src}: marker {m.get('id')} gives both {given[0]} and {given[1]}", "give one rotation per marker")
     if "rpy_deg" in m:
-        return Rotation.from_euler("xyz", _vec(m["rpy_deg"], 3, "rpy_deg", src), degrees=True)
+        return Rotation.from_euler("xyz", _angles(_vec(m["rpy_deg"], 3, "rpy_deg", src), "rpy_deg", src), degrees=True)
     if "quaternion_xyzw" in m:
         q = np.array(_vec(m["quaternion_xyzw"], 4, "quaternion_xyzw", src))
         if abs(np.linalg.norm(q) - 1) > 1e-3:
             raise BadInput(f"{src}: marker {m.get('id')} quaternion is not unit length", "normalise it")
         return Rotation.from_quat(q)
-    return Rotation.from_euler("z", _num(m.get("yaw_deg", 0.0), "yaw_deg", src), degrees=True)
+    return Rotation.from_euler("z", _angles([_num(m.get("yaw_deg", 0.0), "yaw_deg", src)], "yaw_deg", src)[0], degrees=True)
 
 
 def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir: Path | None = None) -> TrayCalibration:
@@ -205,8 +214,8 @@ def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir:
     if not isinstance(tray, dict) or "length_mm" not in tray or "width_mm" not in tray:
         raise BadInput(f"{src} has no tray: {{length_mm, width_mm}}", "add the tray's inner size in mm")
     L, W = _num(tray["length_mm"], "tray.length_mm", src), _num(tray["width_mm"], "tray.width_mm", src)
-    if L <= 0 or W <= 0:
-        raise BadInput(f"{src}: tray size must be positive", "give the inner size in mm")
+    if not (0 < L <= MAX_TRAY_MM and 0 < W <= MAX_TRAY_MM):
+        raise BadInput(f"{src}: tray size must be more than 0 and at most {MAX_TRAY_MM:g} mm", "give the inner size in mm")
     if "dictionary" not in doc:
         raise BadInput(f"{src} names no dictionary", "add e.g. dictionary: DICT_6X6_250")
     dict_spec = str(doc["dictionary"])
@@ -230,9 +239,13 @@ def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir:
         if size is None:
             raise BadInput(f"{src}: marker {mid} has no size_mm and there is no marker_size_mm", "add the side length")
         size_f = _num(size, "size_mm", src)
-        if size_f <= 0:
-            raise BadInput(f"{src}: marker {mid} size must be positive", "give the black square's side in mm")
+        if not 0 < size_f <= MAX_TRAY_MM:
+            raise BadInput(f"{src}: marker {mid} size must be more than 0 and at most {MAX_TRAY_MM:g} mm",
+                           "give the black square's side in mm")
         pos = np.array(_vec(m.get("position_mm", [0, 0, 0]), 3, "position_mm", src)) / 1000.0
+        if np.abs(pos).max() * 1000 > 2 * MAX_TRAY_MM:
+            raise BadInput(f"{src}: marker {mid} lies {np.abs(pos).max():.3g} m from the tray origin",
+                           "give position_mm in millimetres, near the tray")
         quiet = _num(m.get("quiet_zone_mm", default_quiet), "quiet_zone_mm", src)
         if not 0 <= quiet <= 1000:
             raise BadInput(f"{src}: marker {mid} quiet_zone_mm must be 0..1000 mm", "give the white border in mm")
@@ -241,6 +254,9 @@ def parse_tray_calibration(doc: Any, source: str = "tray calibration", base_dir:
     if ref not in REFINEMENTS:
         raise BadInput(f"{src}: corner_refinement {ref!r} is unknown", f"use one of {', '.join(REFINEMENTS)}")
     thr = _num(doc.get("max_reprojection_px", 2.0), "max_reprojection_px", src)
+    if not 0 < thr <= 1000:
+        raise BadInput(f"{src}: max_reprojection_px must be more than 0 and at most 1000",
+                       "give the refusal threshold in pixels, e.g. 2")
     known = {"schema", "tray", "dictionary", "marker_size_mm", "quiet_zone_mm", "markers", "corner_refinement",
              "max_reprojection_px"}
     return TrayCalibration(L, W, dict_spec, markers, ref, thr, source, base_dir,
@@ -266,12 +282,7 @@ def _meets_rect(xy: np.ndarray, length: float, width: float) -> bool:
 def read_tray_calibration(path: str | Path) -> TrayCalibration:
     """Read a tray calibration YAML file; a missing or malformed file is bad input."""
     p = Path(path)
-    if not p.is_file():
-        raise BadInput(f"no tray calibration file {p}", "write one as docs/frames.md describes")
-    try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p} is not valid YAML ({str(exc).splitlines()[0]})", "fix the tray calibration YAML") from exc
+    doc = read_yaml(p, "tray calibration", "write one as docs/frames.md describes", "fix the tray calibration YAML")
     return parse_tray_calibration(doc, str(p), p.parent.resolve())
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from traypack.errors import BadInput
 from traypack.frames.intrinsics import CameraIntrinsics
 from traypack.frames.markers import load_dictionary
+from traypack.inputs.images import read_image
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -91,10 +92,7 @@ def read_images(folder: Path) -> list[tuple[str, np.ndarray]]:
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     out = []
     for p in files:
-        im = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if im is None:
-            raise BadInput(f"{p} is not a readable image", "remove it or replace it with a PNG/JPEG")
-        out.append((p.name, im))
+        out.append((p.name, read_image(p, "ChArUco photo", cv2.IMREAD_COLOR)))
     if not out:
         raise BadInput(f"{folder} holds no images ({', '.join(IMAGE_SUFFIXES)})", "put photos of the board there")
     return out

@@ -14,16 +14,16 @@ Optional ``frame_id`` (default ``base_footprint``) and ``child_frame_id`` name t
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from traypack.errors import BadInput
+from traypack.inputs.documents import parse_json, parse_yaml
+from traypack.inputs.text import read_text
 from traypack.frames.transforms import T_from_position_quaternion, check_rigid
 
 DEFAULT_BASE_FRAME = "base_footprint"
@@ -65,7 +65,11 @@ def parse_extrinsics(doc: Any, src: str = "extrinsics") -> Extrinsics:
     if not isinstance(body, dict):
         raise BadInput(f"{src}: transform is not a mapping", FIX)
     if "matrix" in body or "T" in body:
-        T = check_rigid(np.asarray(body.get("matrix", body.get("T")), float), f"{src}: matrix")
+        try:
+            M = np.asarray(body.get("matrix", body.get("T")), float)
+        except (TypeError, ValueError) as exc:
+            raise BadInput(f"{src}: matrix is not a 4x4 list of numbers", FIX) from exc
+        T = check_rigid(M, f"{src}: matrix")
         return Extrinsics(T, frame, child, src)
     t = next((body[k] for k in ("translation", "position") if k in body), None)
     q = next((body[k] for k in ("rotation", "quaternion", "orientation") if k in body), None)
@@ -86,9 +90,7 @@ def read_extrinsics(path: str | Path) -> Extrinsics:
     """Read ``T_base_camera`` from a YAML/JSON file or saved tf2_echo output; bad input when unreadable."""
     p = Path(path)
     src = str(p)
-    if not p.is_file():
-        raise BadInput(f"no extrinsics file {p}", FIX)
-    text = p.read_text(encoding="utf-8", errors="replace")
+    text = read_text(p, f"extrinsics file {p}", FIX)
     ts, qs = _TF_T.findall(text), _TF_Q.findall(text)
     if ts and qs:
         try:
@@ -98,8 +100,5 @@ def read_extrinsics(path: str | Path) -> Extrinsics:
             raise BadInput(f"{src}: tf2_echo numbers are unreadable", FIX) from exc
         return Extrinsics(T_from_position_quaternion(_xyz(t, "xyz", "translation", src), _xyz(q, "xyzw", "rotation", src)),
                           DEFAULT_BASE_FRAME, "camera", src)
-    try:
-        doc = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise BadInput(f"{src} is not valid {'JSON' if p.suffix.lower() == '.json' else 'YAML'}", FIX) from exc
+    doc = parse_json(text, src, FIX) if p.suffix.lower() == ".json" else parse_yaml(text, src, FIX)
     return parse_extrinsics(doc, src)

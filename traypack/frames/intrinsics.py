@@ -11,9 +11,10 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 
 from traypack.errors import BadInput
+from traypack.inputs.documents import parse_yaml
+from traypack.inputs.text import read_text
 
 
 @dataclass(frozen=True)
@@ -99,9 +100,16 @@ def _from_ros(doc: dict[str, Any], src: str) -> CameraIntrinsics:
     if model not in ("plumb_bob", "rational_polynomial", "", None):
         raise BadInput(f"{src}: distortion model {model!r} is not supported", "use plumb_bob or rational_polynomial")
     K, D = _check(K, D, src)
-    wi = int(w) if w else None
-    hi = int(h) if h else None
-    return CameraIntrinsics(K, D, wi, hi, src)
+    return CameraIntrinsics(K, D, _size(w, "width", src), _size(h, "height", src), src)
+
+
+def _size(v: Any, what: str, src: str) -> int | None:
+    """An image width/height from a calibration file: a whole number of pixels 1..100000, or None when absent."""
+    if v in (None, 0, ""):
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or v != int(v) or not 1 <= v <= 100_000:
+        raise BadInput(f"{src}: image {what} {v!r} is not a whole number of pixels", "fix the intrinsics file")
+    return int(v)
 
 
 def read_intrinsics(path: str | Path) -> CameraIntrinsics:
@@ -109,11 +117,12 @@ def read_intrinsics(path: str | Path) -> CameraIntrinsics:
     camera_info YAML (camera_matrix: {data}, or K/D as `rostopic echo` prints). Bad input when unreadable."""
     p = Path(path)
     src = str(p)
-    if not p.is_file():
-        raise BadInput(f"no intrinsics file {p}", "pass the camera's OpenCV or ROS camera_info YAML")
-    text = p.read_text(encoding="utf-8", errors="replace")
+    text = read_text(p, f"intrinsics file {p}", "pass the camera's OpenCV or ROS camera_info YAML")
     if text.lstrip().startswith("%YAML") or p.suffix.lower() == ".xml" or "!!opencv-matrix" in text:
-        fs = cv2.FileStorage(src, cv2.FILE_STORAGE_READ)
+        try:
+            fs = cv2.FileStorage(src, cv2.FILE_STORAGE_READ)
+        except cv2.error as exc:
+            raise BadInput(f"{p} is not readable as OpenCV FileStorage", "pass an OpenCV calibration YAML") from exc
         try:
             if not fs.isOpened():
                 raise BadInput(f"{p} is not readable as OpenCV FileStorage", "pass an OpenCV calibration YAML")
@@ -122,16 +131,15 @@ def read_intrinsics(path: str | Path) -> CameraIntrinsics:
             if K is None:
                 raise BadInput(f"{p} has no camera_matrix", "pass an OpenCV calibration YAML with camera_matrix")
             w_node, h_node = fs.getNode("image_width"), fs.getNode("image_height")
-            w = int(w_node.real()) if not w_node.empty() else None
-            h = int(h_node.real()) if not h_node.empty() else None
+            w = w_node.real() if not w_node.empty() else None
+            h = h_node.real() if not h_node.empty() else None
+        except cv2.error as exc:
+            raise BadInput(f"{p} is not readable as OpenCV FileStorage", "pass an OpenCV calibration YAML") from exc
         finally:
             fs.release()
         K, D = _check(K, np.zeros(0) if D is None else D, src)
-        return CameraIntrinsics(K, D, w or None, h or None, src)
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{p} is not valid YAML ({str(exc).splitlines()[0]})", "pass an OpenCV or camera_info YAML") from exc
+        return CameraIntrinsics(K, D, _size(w, "width", src), _size(h, "height", src), src)
+    doc = parse_yaml(text, str(p), "pass an OpenCV or camera_info YAML")
     if not isinstance(doc, dict) or not ({"camera_matrix", "K", "k"} & set(doc)):
         raise BadInput(f"{p} holds no camera matrix", "pass an OpenCV or ROS camera_info YAML")
     return _from_ros(doc, src)

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 
 from traypack.errors import BadInput
+from traypack.inputs.sizing import MAX_IMAGE_PIXELS
 
 if TYPE_CHECKING:
     from traypack.frames.calibration import TrayCalibration
@@ -46,10 +47,13 @@ def load_dictionary(spec: str, base_dir: Path | None = None) -> cv2.aruco.Dictio
     if not p.is_file():
         raise BadInput(f"dictionary {name!r} is neither a DICT_ name nor a file",
                        "pass e.g. DICT_6X6_250 or the path of a dictionary YAML")
-    fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    d = cv2.aruco.Dictionary()
-    ok = fs.isOpened() and d.readDictionary(fs.root())
-    fs.release()
+    try:
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+        d = cv2.aruco.Dictionary()
+        ok = fs.isOpened() and d.readDictionary(fs.root())
+        fs.release()
+    except cv2.error:  # OpenCV's parser raises on files that are not FileStorage YAML/XML
+        ok = False
     if not ok or d.bytesList is None or len(d.bytesList) == 0:
         raise BadInput(f"{p} is not an ArUco dictionary YAML", "give a file with nmarkers, markersize and marker_i entries")
     return d
@@ -131,8 +135,8 @@ def tray_sheet(calib: TrayCalibration, dpi: float, margin_mm: float = 10.0) -> t
     x1, y0 = allp[:, 0].max() + margin_mm, allp[:, 1].min() - margin_mm
     ppm = dpi / MM_PER_INCH
     W, H = int(np.ceil((x1 - x0) * ppm)), int(np.ceil((y1 - y0) * ppm))
-    if W * H > 40_000 * 40_000:
-        raise BadInput(f"the sheet would be {W}x{H} px", "lower --dpi")
+    if not (W * H <= MAX_IMAGE_PIXELS):
+        raise BadInput(f"the sheet would be {W}x{H} px, more than {MAX_IMAGE_PIXELS / 1e6:g} Mpx", "lower --dpi")
     sheet = np.full((H, W), 255, np.uint8)
 
     def to_px(p_mm: np.ndarray) -> np.ndarray:

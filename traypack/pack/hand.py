@@ -59,18 +59,19 @@ class Hand:
 
 
 HSR = Hand()
+MAX_HAND_MM = 1000.0  # largest finger width, thickness or opening of a custom hand, mm
 
 
 def parse_hand(text: str | None) -> Hand | None:
     """``none`` -> None, ``hsr`` -> :data:`HSR`, ``W,T,OPEN`` (mm) -> a custom hand."""
-    t = (text or "hsr").strip().lower()
+    t = "hsr" if text is None else text.strip().lower()
     if t == "none":
         return None
     if t == "hsr":
         return HSR
-    m = re.fullmatch(r"([0-9.]+),([0-9.]+),([0-9.]+)", t)
+    m = re.fullmatch(r"([0-9]*\.?[0-9]+),([0-9]*\.?[0-9]+),([0-9]*\.?[0-9]+)", t)
     if m:
         w, th, op = (float(g) for g in m.groups())
-        if min(w, th, op) > 0:
+        if 0 < min(w, th, op) and max(w, th, op) <= MAX_HAND_MM:
             return Hand("custom", w, th, op)
-    raise BadInput(f"unknown hand {text!r}", "pass --hand none, --hand hsr, or --hand WIDTH,THICKNESS,OPENING in mm")
+    raise BadInput(f"unknown hand {text!r}", f"pass --hand none, --hand hsr, or --hand WIDTH,THICKNESS,OPENING in mm (each > 0, <= {MAX_HAND_MM:g})")

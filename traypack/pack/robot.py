@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
 
 from traypack.errors import BadInput
+from traypack.inputs.documents import read_yaml
 from traypack.pack.hand import HSR, Hand, parse_hand
 from traypack.pack.risk import PlacementError
 
@@ -101,10 +101,7 @@ def read_robot(spec: str | Path) -> RobotProfile:
         p = shipped
     if not p.is_file():
         raise BadInput(f"no robot profile file {p}", "pass an existing YAML file, or --robot hsr")
-    try:
-        doc = yaml.safe_load(p.read_bytes().decode("utf-8-sig"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p} is not valid UTF-8 YAML ({str(exc).splitlines()[0]})", "fix the robot profile") from exc
+    doc = read_yaml(p, "robot profile", "pass an existing YAML file, or --robot hsr", "fix the robot profile")
     return parse_robot(doc, str(p))
 
 

@@ -18,6 +18,8 @@ import cv2
 import numpy as np
 
 from traypack.errors import BadInput
+from traypack.inputs.images import read_image
+from traypack.inputs.sizing import MAX_TRAY_MM, check_grid
 from traypack.keepout import KeepOut, keepout_cells
 
 
@@ -26,17 +28,17 @@ def parse_tray_size(text: str) -> tuple[float, float]:
     m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*[xX*]\s*([0-9]*\.?[0-9]+)\s*", text or "")
     if not m:
         raise BadInput(f"tray size {text!r} is not LENGTHxWIDTH in mm", "write it like --tray 370x290")
-    return float(m.group(1)), float(m.group(2))
+    length, width = float(m.group(1)), float(m.group(2))
+    if not (0 < length <= MAX_TRAY_MM and 0 < width <= MAX_TRAY_MM):
+        raise BadInput(f"tray size {text!r}: each side must be positive and at most {MAX_TRAY_MM:g} mm",
+                       "write it like --tray 370x290")
+    return length, width
 
 
 def load_grid_image(path: str | Path, shape: tuple[int, int], what: str) -> np.ndarray:
     """Read a PNG as a bool grid (rows, cols): non-zero = True, resized (nearest) to ``shape`` if needed."""
     p = Path(path)
-    if not p.is_file():
-        raise BadInput(f"no {what} image {p}", f"pass an existing PNG for the {what}")
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise BadInput(f"{what} image {p} is not a readable image", "pass a PNG")
+    img = read_image(p, f"{what} image", cv2.IMREAD_GRAYSCALE)
     if img.shape != shape:
         aspect_img = img.shape[1] / img.shape[0]
         aspect_tray = shape[1] / shape[0]
@@ -97,6 +99,7 @@ class Tray:
             raise BadInput(f"tray margin must be >= 0 mm, got {self.margin_mm}", "pass --margin-mm 0 or more")
         if not (isinstance(self.fine_factor, int) and self.fine_factor >= 1):
             raise ValueError(f"fine_factor must be an int >= 1, got {self.fine_factor!r}")
+        check_grid(self.length_mm, self.width_mm, self.mm_per_px, "the tray grid", "--resolution")
         rows, cols = self.shape
         if rows < 1 or cols < 1:
             raise BadInput("the tray is smaller than one grid cell", "use a finer --resolution")
@@ -113,6 +116,9 @@ class Tray:
                 if g.shape != self.shape:
                     raise BadInput(f"tray {name} grid is {g.shape}, expected {self.shape}", "resize it to the tray grid")
                 object.__setattr__(self, name, g)
+        if self.floor is not None and not self.usable().any():
+            raise BadInput("the tray floor mask leaves no usable floor (all black, or all within the margin)",
+                           "draw the usable floor in white on the --tray-mask, or pass a smaller --margin-mm")
 
     @classmethod
     def from_calibration(cls, calib: CalibrationLike, mm_per_px: float = 1.0, margin_mm: float = 0.0,
