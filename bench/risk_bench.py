@@ -4,8 +4,8 @@
     python bench/risk_bench.py --only seven         # the seven objects only
     python bench/risk_bench.py --draws 4 --sigmas 2.4
 
-For each case and each placement error sigma (yaw sigma 0.2 deg per mm of sigma: 2.4 mm -> 0.48 deg, 5 mm ->
-1 deg; sigma 0: the plain plan), in one run, on the same inputs:
+For each case and each placement error sigma (with the issue's yaw sigma: 1 mm -> 0.2 deg, 2.4 mm -> 0.5 deg, 5 mm
+-> 1 deg, else 0.2 deg per mm; sigma 0: the plain plan), in one run, on the same inputs:
 
 - (a) uniform clearance, the report's answer made complete: the optimiser (``--time-budget``, seed 0) with one gap
   between objects and one margin along the walls, raised rung by rung (``traypack.pack.safe.rung``) until the plan's
@@ -48,6 +48,8 @@ from traypack.report.robustness import safe_gap  # noqa: E402
 SEVEN = ["007_tuna_fish_can", "061_foam_brick", "010_potted_meat_can", "005_tomato_soup_can", "006_mustard_bottle",
          "025_mug", "003_cracker_box"]
 RESULTS = Path(__file__).resolve().parent / "results" / "risk_bench.txt"
+#: the issue's yaw error (deg) with each translation error (mm); others: 0.2 deg per mm
+YAW_OF = {1.0: 0.2, 2.4: 0.5, 5.0: 1.0}
 
 
 def independent(plan: Plan, fps: dict[str, Footprint], err: PlacementError, trials: int, seed: int) -> tuple[float, float]:
@@ -104,7 +106,7 @@ def case(label: str, fps: list[Footprint], hand, sigmas: list[float], budget: fl
     base = optimise(fps, Tray(), PackSettings(hand=hand), budget, seed=0, wall_cap_s=math.inf)
     L0 = base.metrics["used_length_mm"]
     for s in sigmas:
-        err = PlacementError(s, round(0.2 * s, 3))
+        err = PlacementError(s, YAW_OF.get(s, round(0.2 * s, 3)))
         if s == 0:
             line = f"{label:34s} sigma 0   : plain plan {L0:.0f} mm"
             print(line, flush=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Annotated
 
@@ -18,18 +17,17 @@ from traypack.objects_file import read_objects_file
 from traypack.pack import PackSettings, Tray, parse_tray_size
 from traypack.pack.fine import search_factor
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
-from traypack.pack.portfolio import MAX_WORKERS, optimise_portfolio
-from traypack.pack.risk import DEFAULT_TRIALS, plan_risk
+from traypack.pack.portfolio import MAX_WORKERS
+from traypack.pack.request import PlanRequest, make_plan, plan_meets, risk_warnings
+from traypack.pack.risk import DEFAULT_TRIALS
 from traypack.pack.robot import resolve_robot
-from traypack.pack.safe import RiskSettings, plan_with_risk
+from traypack.pack.safe import RiskSettings
 from traypack.pack.settings import DEFAULT_GAP_MM
 from traypack.pack.strategies import STRATEGIES
-from traypack.pack.tray import load_grid_image
+from traypack.pack.tray import is_tray_size, load_grid_image
 from traypack.outputs import Outputs
 from traypack.plan import Plan, dumps_plan
 from traypack.render import encode_png, render_plan
-
-SIZE_RE = re.compile(r"\s*[0-9]*\.?[0-9]+\s*[xX*]\s*[0-9]*\.?[0-9]+\s*")
 
 
 def register(app: typer.Typer) -> None:
@@ -64,7 +62,7 @@ def resolve_tray(spec: str, resolution: float, margin_mm: float, tray_mask: Path
                  occupied: Path | None) -> Tray:
     """The tray of ``--tray``: a size ``LENGTHxWIDTH`` (mm) or a tray calibration YAML (its size, and its markers
     on the floor as keep-outs), with the floor and occupied images when given."""
-    if SIZE_RE.fullmatch(spec or ""):
+    if is_tray_size(spec):
         length, width = parse_tray_size(spec)
         t = Tray(length, width, resolution, margin_mm)
         make = lambda **kw: Tray(length, width, resolution, margin_mm, **kw)  # noqa: E731
@@ -108,7 +106,7 @@ def pack(
     time_budget: Annotated[float, typer.Option("--time-budget", help="Search seconds after the constructive plan (default strategy; 0 = constructive only). With --engine sparrow: sparrow's seconds (whole, >= 1).")] = DEFAULT_TIME_BUDGET_S,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of the search: same inputs and seed, same plan.")] = 0,
     wall_cap: Annotated[float | None, typer.Option("--wall-cap", help="Wall-clock safety cap of the search, s (default 3 x budget + 2). The search stops on its work budget, so the plan depends only on the inputs and --seed unless this cap stops it first (recorded as stopped_by: clock); inf = no cap.", show_default=False)] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Search processes, one seed each (--seed, --seed + 1, ...), each with the whole --time-budget; the best plan wins (most placed, shortest, largest free rectangle, lowest seed). Use the idle cores: the wall time stays that of one search.")] = 1,
+    workers: Annotated[int, typer.Option("--workers", help="Search processes, one seed each (--seed, --seed + 1, ...), each with the whole --time-budget; the best plan wins (most placed, shortest, largest free rectangle, lowest seed). Use the idle cores: the wall time stays that of one search. With a placement error: processes for the risk-aware planner's searches (the same plan, sooner).")] = 1,
     engine: Annotated[str, typer.Option("--engine", help="native (ours: raster masks, execution order, finger clearance) or sparrow (needs traypack[sparrow]).")] = "native",
     observed: Annotated[Path | None, typer.Option("--observed", help="Feedback: photo of the tray as it is now (marker visible); with --plan, --camera and --tray TRAY.yml.", show_default=False)] = None,
     observed_mask: Annotated[Path | None, typer.Option("--observed-mask", help="Feedback: top-view mask of the tray floor (white = occupied), with --plan.", show_default=False)] = None,
@@ -133,8 +131,6 @@ def pack(
         replan(plan=plan_in, out=out, observed=observed, observed_mask=observed_mask, camera=camera,
                tray=tray_yml, db=db, png=png, report_dir=None, observed_margin_mm=1.0, res_mm=0.5)
         return
-    if engine not in ("native", "sparrow"):
-        raise BadInput(f"unknown engine {engine!r}", "pass --engine native or --engine sparrow")
     if not (time_budget >= 0 and time_budget < 1e6):
         raise BadInput(f"--time-budget must be >= 0 seconds, got {time_budget}", "pass e.g. --time-budget 1")
     if not 1 <= workers <= MAX_WORKERS:
@@ -154,43 +150,34 @@ def pack(
         from traypack.pack.sparrow import require_spyrrow
 
         require_spyrrow()
-        if strategy != "compact":
-            raise BadInput("--engine sparrow replaces the strategy", "drop --strategy or use --engine native")
     requested = list(names or [])
     if objects_file is not None:
         requested += read_objects_file(objects_file)
     if not requested:
         raise BadInput("no objects to plan", "name objects as arguments or pass --objects-file")
-    the_hand, error = resolve_robot(robot, hand, placement_sigma_mm, placement_yaw_sigma_deg)
-    risk = RiskSettings(error, max_risk, risk_trials)
-    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=the_hand,  # type: ignore[arg-type]
+    the_hand, error, profile = resolve_robot(robot, hand, placement_sigma_mm, placement_yaw_sigma_deg)
+    settings = PackSettings(strategy=strategy, order=order, gap_mm=gap_mm, rotations=rotations, hand=the_hand,
                             search_res_mm=search_resolution)
+    req = PlanRequest(settings, RiskSettings(error, max_risk, risk_trials), engine, time_budget, seed, workers,
+                      wall_cap, profile)
     t = resolve_tray(tray, resolution, margin_mm, tray_mask, occupied)
     number(gap_mm, "--gap-mm", ge=0, le=max(t.length_mm, t.width_mm),
            fix="pass a clearance like --gap-mm 2 (at most the tray's length)")
     if search_resolution is not None:
-        if engine == "sparrow":
-            raise BadInput("--search-resolution is the native engine's search grid", "drop it, or use --engine native")
         search_factor(search_resolution, t.mm_per_px)
-    risk_aware = error.declared and engine == "native" and strategy == "compact"
-    if risk_aware and search_resolution is not None:
-        raise BadInput("the risk-aware planner (a placement error declared) searches on one grid",
-                       "drop --search-resolution, or plan without --placement-sigma-mm")
     with MaskDB.open(db) as d:
         fps = d.footprints(requested)
     check_plan_request(t.length_mm, t.width_mm, t.mm_per_px, fps, rotations, gap_mm, settings.hand, processes=workers)
-    if risk_aware:
-        plan = plan_with_risk(fps, t, settings, risk, time_budget_s=time_budget, seed=seed, wall_cap_s=wall_cap,
-                              workers=workers)
-    elif engine == "sparrow":
-        from traypack.pack.sparrow import plan_sparrow
+    if profile is not None:
+        typer.echo(f"robot {profile.name}: placement error {error.sigma_mm:g} mm / {error.yaw_sigma_deg:g} deg "
+                   f"(1-sigma; from {profile.path}: {'; '.join(profile.sources) or 'no sources given'})")
+    plan = make_plan(fps, t, req)
+    _write_and_report(plan, req, fps, out, png)
 
-        plan = plan_sparrow(fps, t, settings, time_budget_s=time_budget if time_budget > 0 else 5.0, seed=seed)
-    else:
-        plan = optimise_portfolio(fps, t, settings, time_budget_s=time_budget, seed=seed, workers=workers,
-                                  wall_cap_s=wall_cap)
-    if error.declared and "risk" not in plan.metrics:
-        plan.metrics["risk"] = plan_risk(plan, fps, t, error, risk_trials, seed).to_json()
+
+def _write_and_report(plan: Plan, req: PlanRequest, fps: list, out: Path, png: Path | None) -> None:  # type: ignore[type-arg]
+    """Write plan.json (and the PNG) all or none, print the summary and the risk's warnings, exit 0 when every
+    object is placed within the risk bound, else 1."""
     outputs = Outputs()
     outputs.add(out, dumps_plan(plan), "--out")
     if png is not None:
@@ -198,14 +185,6 @@ def pack(
     outputs.commit()  # every output or none
     print_plan_summary(plan)
     typer.echo(f"wrote {out}" + (f" and {png}" if png else ""))
-    r = plan.metrics.get("risk")
-    over = r is not None and r["p_either"] > max_risk
-    if over:
-        worst = sorted(r["objects"], key=lambda o: -o["p_either"])[:3]
-        typer.echo(f"warning: no plan of all objects meets --max-risk {max_risk:g}: this plan's P(either) is "
-                   f"{100 * r['p_either']:.1f}% (95% bound {100 * r['p_either_upper95']:.1f}%); most at risk: "
-                   + ", ".join(f"{o['name']} {100 * o['p_either']:.1f}%" for o in worst), err=True)
-    left = plan.settings.get("risk_left_out")
-    if left:
-        typer.echo(f"warning: left out to stay within --max-risk {max_risk:g}: {left}", err=True)
-    raise typer.Exit(0 if plan.metrics["placed"] == plan.metrics["requested"] and not over else 1)
+    for line in risk_warnings(plan, req):
+        typer.echo(f"warning: {line}", err=True)
+    raise typer.Exit(0 if plan_meets(plan, req) else 1)

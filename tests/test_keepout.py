@@ -18,7 +18,7 @@ from tests.conftest import GOLDEN, REPO
 from tests.report_scenes import catalog_db, footprints
 from traypack.errors import BadInput
 from traypack.frames.calibration import parse_tray_calibration, read_tray_calibration
-from traypack.keepout import KeepOut, keepout_cells
+from traypack.keepout import KEEPOUT_GROW_CELLS, KeepOut, keepout_cells
 from traypack.pack import PackSettings, Tray, plan_objects
 from traypack.pack.validate import check_plan, footprint_cells
 from traypack.plan import Plan, read_plan, write_plan
@@ -62,24 +62,25 @@ def cell_centres(cells: np.ndarray, tray: Tray) -> np.ndarray:
 
 
 def test_keepout_cells_take_every_cell_near_the_polygon() -> None:
-    """A cell is taken exactly when its square, grown by half a cell, meets the polygon (brute force over a fine
-    sample of every cell)."""
+    """A cell is taken exactly when the square of half-side KEEPOUT_GROW_CELLS cells around its centre meets the
+    polygon (brute force: a fine sample of every square in the polygon, or of the polygon's outline in the square)."""
     poly = np.array([[40.3, 20.7], [80.1, 35.2], [65.4, 72.9], [30.0, 55.5]])
     shape, res, width = (60, 70), 1.5, 90.0
     got = keepout_cells([KeepOut("k", poly)], shape, res, width)
     rows, cols = shape
-    s = np.linspace(-res, res, 41)  # the grown square of a cell: its centre +- res
+    half = KEEPOUT_GROW_CELLS * res
+    s = np.linspace(-half, half, 61)
+    t = np.linspace(0, 1, 4001)[:, None]
+    outline = np.concatenate([poly[i] + t * (poly[(i + 1) % 4] - poly[i]) for i in range(4)])
     want = np.zeros(shape, bool)
     for r in range(rows):
         for c in range(cols):
             cx, cy = (c + 0.5) * res, width - (r + 0.5) * res
             X, Y = np.meshgrid(cx + s, cy + s)
-            want[r, c] = inside_convex(poly, np.stack([X.ravel(), Y.ravel()], axis=1)).any()
+            want[r, c] = inside_convex(poly, np.stack([X.ravel(), Y.ravel()], axis=1)).any() or bool(
+                ((np.abs(outline[:, 0] - cx) < half) & (np.abs(outline[:, 1] - cy) < half)).any())
     assert got.any()
-    # the sampled brute force can miss a corner touch: every cell it finds is taken, and the rest lie on the edge
-    assert not (want & ~got).any()
-    extra = got & ~want
-    assert extra.sum() <= 0.05 * got.sum()
+    assert (want != got).sum() <= 0.005 * got.sum()  # tangent touches only
 
 
 def test_markers_on_the_floor_become_keepouts() -> None:

@@ -90,12 +90,15 @@ def test_params_robot_profile_and_markers_on_the_floor(tmp_path: Path) -> None:
     """~robot gives the hand and the placement error (overridden one by one, as on the CLI); the tray of a
     calibration with a marker on the floor keeps it free."""
     p = _params(tmp_path, robot="hsr")
-    hand, err = p.robot_model()
+    hand, err, prof = p.robot_model()
     assert hand is not None and hand.finger_width_mm == 40.0 and (err.sigma_mm, err.yaw_sigma_deg) == (2.4, 0.5)
-    assert p.risk().max_risk == 0.05
-    hand, err = _params(tmp_path, robot="hsr", hand="none", placement_sigma_mm=1.0).robot_model()
+    req = p.plan_request()
+    assert req.risk.max_risk == 0.05 and req.risk_aware and prof is not None and prof.name == "hsr"
+    hand, err, _ = _params(tmp_path, robot="hsr", hand="none", placement_sigma_mm=1.0).robot_model()
     assert hand is None and (err.sigma_mm, err.yaw_sigma_deg) == (1.0, 0.5)
-    assert not _params(tmp_path).risk().error.declared  # no robot, no error: today's planner
+    assert not _params(tmp_path).plan_request().risk_aware  # no robot, no error: today's planner
+    with pytest.raises(BadInput, match="one grid"):  # as the CLI: the risk-aware planner searches on one grid
+        _params(tmp_path, robot="hsr", search_resolution=2.0).plan_request()
     doc = {"tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250", "marker_size_mm": 100,
            "markers": [{"id": 0, "position_mm": [70, 70, 0]}]}
     from traypack.frames.calibration import parse_tray_calibration

@@ -22,6 +22,14 @@ from traypack.plan import read_plan
 
 runner = CliRunner()
 ERR = PlacementError(2.4, 0.5)
+DEMO = [n for n in (REPO / "data" / "demo_objects.txt").read_text().split() if n[:3].isdigit()]
+
+
+def read_fps(db: Path) -> list:  # type: ignore[type-arg]
+    from traypack.db import MaskDB
+
+    with MaskDB.open(db) as d:
+        return d.footprints(DEMO)
 
 
 def run(*args: object):
@@ -100,20 +108,59 @@ def test_same_inputs_same_plan(cat) -> None:  # type: ignore[no-untyped-def]
 
 
 def test_what_does_not_fit_within_the_risk_is_said(cat, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """On a small tray not every object fits within the bound: exit 1, the objects left out named with their
-    reason, and the plan that remains meets the bound."""
-    db, fps = cat
+    """On a small tray not every object fits within the bound: exit 1, the objects left out named (in the plan and on
+    stderr) with their reason, in the request's order, and the plan that remains meets the bound."""
+    db, _ = cat
     out = tmp_path / "plan.json"
     r = run("pack", "--db", db, "--objects-file", REPO / "data" / "demo_objects.txt", "--tray", "230x200",
             "--hand", "none", "--placement-sigma-mm", "3", "--time-budget", "0.1", "--wall-cap", "inf", "--out", out)
     assert r.exit_code == 1, r.output
     plan = read_plan(out)
-    assert plan.unplaced and plan.metrics["placed"] < 7
-    assert all("max risk" in p.reason for p in plan.unplaced if p.reason and "risk" in p.reason)
-    assert "left out to stay within --max-risk" in r.output or "no plan of all objects meets" in r.output
-    risk = plan.metrics["risk"]
-    if plan.settings.get("risk_left_out"):
-        assert risk["p_either"] <= 0.05
+    unplaced = [p for p in plan.placements if not p.placed]
+    assert plan.metrics["placed"] + len(unplaced) == plan.metrics["requested"] == 7
+    left = [p for p in unplaced if p.reason.startswith("left out to stay within the max risk 0.05")]
+    assert left and plan.settings["risk_left_out"] == ", ".join(p.name for p in left)
+    # the others do not fit even without the error, and keep that reason
+    assert all("no free position" in p.reason for p in unplaced if p not in left)
+    assert "left out to stay within --max-risk 0.05: " + plan.settings["risk_left_out"] in r.output
+    assert [p.name for p in plan.placements] == DEMO  # the request's order
+    assert plan.metrics["risk"]["p_either"] <= 0.05 and plan.settings["risk_planner"]["met"]
+    assert check_plan(plan, read_fps(db), Tray(230, 200), gap_mm=2.0).ok
+
+
+def test_objects_that_cannot_be_held_keep_their_reason(cat) -> None:  # type: ignore[no-untyped-def]
+    """An object wider than the hand opens is unplaced with that reason and does not cost the others their place."""
+    from tests.conftest import rect_mask
+    from traypack.footprint import Footprint
+
+    _, fps = cat
+    plate = Footprint("plate", rect_mask(150, 150), 1.0, 40.0)
+    few = [f for f in fps if f.name in ("007_tuna_fish_can", "061_foam_brick", "025_mug")] + [plate]
+    plan = plan_with_risk(few, Tray(), PackSettings(hand=HSR), RiskSettings(ERR), time_budget_s=0.05, seed=0,
+                          wall_cap_s=float("inf"))
+    by = {p.name: p for p in plan.placements}
+    assert not by["plate"].placed and "maximum opening" in by["plate"].reason
+    assert all(by[n].placed for n in ("007_tuna_fish_can", "061_foam_brick", "025_mug"))
+    assert plan.metrics["risk"]["p_either"] <= 0.05 and "risk_left_out" not in plan.settings
+
+
+def test_risk_aware_plan_on_a_marker_tray(cat, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The tray's marker on the floor gets clearance too: all seven objects placed within the bound, none on the
+    marker's keep-out."""
+    import yaml
+
+    db, fps = cat
+    tray = tmp_path / "tray.yml"
+    tray.write_text(yaml.safe_dump({"tray": {"length_mm": 370, "width_mm": 290}, "dictionary": "DICT_6X6_250",
+                                    "marker_size_mm": 100, "markers": [{"id": 0, "position_mm": [70, 70, 0]}]}))
+    out = tmp_path / "plan.json"
+    r = run("pack", "--db", db, "--objects-file", REPO / "data" / "demo_objects.txt", "--tray", tray, "--robot", "hsr",
+            "--time-budget", "0.1", "--wall-cap", "inf", "--out", out)
+    assert r.exit_code == 0, r.output
+    plan = read_plan(out)
+    assert plan.metrics["placed"] == 7 and plan.metrics["risk"]["p_either"] <= 0.05
+    t = Tray.from_json(plan.tray)
+    assert t.keepouts and check_plan(plan, fps, t, hand=HSR, gap_mm=2.0).ok
 
 
 def test_cli_risk_flags_profile_and_bad_input(cat, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -145,9 +192,21 @@ def test_cli_risk_flags_profile_and_bad_input(cat, tmp_path: Path) -> None:  # t
         assert r.exit_code == 2, (bad, r.output)
         assert r.output.count("error:") == 1 and not out.exists(), (bad, r.output)
     prof = tmp_path / "robot.yaml"
-    prof.write_text("schema: traypack.robot/1\nname: r\nhand: none\nplacement_error: {sigma_mm: x}\n")
-    r = run("pack", "--db", db, *names, "--robot", prof, "--out", out)
-    assert r.exit_code == 2 and "sigma_mm" in r.output and not out.exists()
+    for text, words in (("hand: none\nplacement_error: {sigma_mm: x}", "sigma_mm"),
+                        ("placement_error: {sigma_mm: 2}", "has no hand"),
+                        ("hand: hsr\nplacement_error: {sigma_mm: 2, yaw: 3}", "unknown key(s) yaw"),
+                        ("hand: hsr\nplacement_error: 2", "must be a mapping"),
+                        ("hand: {finger_width_mm: 40}\nplacement_error: {sigma_mm: 2}", "hand has no"),
+                        ("hand: claw\nplacement_error: {sigma_mm: 2}", "hand 'claw'")):
+        prof.write_text("schema: traypack.robot/1\nname: r\n" + text + "\n")
+        r = run("pack", "--db", db, *names, "--robot", prof, "--out", out)
+        assert r.exit_code == 2 and words in r.output and not out.exists(), (text, r.output)
+    prof.write_text("schema: traypack.robot/1\nname: r\nhand: hsr\nplacement_error: {sigma_mm: 1.5}\n")
+    r = run("pack", "--db", db, *names, "--robot", prof, "--time-budget", "0.05", "--out", out)
+    assert r.exit_code == 0, r.output
+    plan = json.loads(out.read_text())
+    assert plan["settings"]["robot"]["name"] == "r" and plan["metrics"]["risk"]["sigma_mm"] == 1.5
+    assert plan["settings"]["hand"]["max_opening_mm"] == 137.0 and "robot r: placement error 1.5 mm" in r.output
 
 
 def test_golden_risk_aware_plan(safe_run, regen_golden: bool) -> None:  # type: ignore[no-untyped-def]

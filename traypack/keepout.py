@@ -1,9 +1,10 @@
 """Keep-out floor: parts of the tray floor no object may cover, such as the tray's own ArUco markers.
 
 A :class:`KeepOut` is a convex polygon in the tray frame (mm; ../shared/DESIGN.md). On the planning grid it takes
-every cell whose square, grown by half a cell, meets the polygon (:func:`keepout_cells`): a footprint's cells never
-lie there, and since a footprint's outline reaches at most half a cell beyond its cells, the footprint itself
-never reaches the polygon either. Markers become keep-outs through
+every cell whose centre lies within ``KEEPOUT_GROW_CELLS`` cells of the polygon along x and y
+(:func:`keepout_cells`): a footprint's cells never lie there, and since a footprint's outline (the union of its
+mask pixels) reaches less than that beyond the centres of the cells it covers, the footprint itself never reaches
+the polygon either. Markers become keep-outs through
 :meth:`traypack.frames.calibration.TrayCalibration.keepouts` (the marker square grown by its quiet zone).
 """
 
@@ -16,6 +17,10 @@ from typing import Any
 import numpy as np
 
 from traypack.errors import BadInput
+
+#: how far (in cells, along x and y) from a keep-out a cell centre is still taken by it: a footprint's outline
+#: reaches up to about 1.46 cells beyond the centres of the cells it covers (mask pixels at any yaw)
+KEEPOUT_GROW_CELLS = 1.5
 
 
 @dataclass(frozen=True)
@@ -40,10 +45,12 @@ class KeepOut:
         object.__setattr__(self, "polygon_mm", p)
 
     def to_json(self) -> dict[str, Any]:
+        """``{"label", "polygon_mm": [[x, y], ...]}``: vertices in the tray frame, mm (a plan's ``tray.keepouts``)."""
         return {"label": self.label, "polygon_mm": [[round(float(x), 4), round(float(y), 4)] for x, y in self.polygon_mm]}
 
     @classmethod
     def from_json(cls, d: Any) -> KeepOut:
+        """The keep-out of :meth:`to_json`'s object (vertices in the tray frame, mm); a malformed one is BadInput."""
         if not isinstance(d, dict) or "polygon_mm" not in d:
             raise BadInput("a keep-out in the plan has no polygon_mm", "pass a plan.json written by `traypack pack`")
         try:
@@ -61,12 +68,12 @@ def _project(poly: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
 
 def keepout_cells(keepouts: Sequence[KeepOut], shape: tuple[int, int], mm_per_px: float, width_mm: float) -> np.ndarray:
     """Bool grid (rows, cols) of the tray grid (cell (r, c) covers x in [c, c + 1) * res, y in [width - (r + 1) *
-    res, width - r * res)): True where the cell's square grown by half a cell meets a keep-out polygon
-    (separating-axis test, exact for convex polygons)."""
+    res, width - r * res)): True where the square of half-side ``KEEPOUT_GROW_CELLS`` cells around the cell's centre
+    meets a keep-out polygon (separating-axis test, exact for convex polygons)."""
     rows, cols = shape
     out = np.zeros(shape, dtype=bool)
     res = float(mm_per_px)
-    half = res  # the cell's half side (res / 2) grown by half a cell
+    half = KEEPOUT_GROW_CELLS * res
     for k in keepouts:
         p = k.polygon_mm
         x0, y0 = p.min(axis=0) - half

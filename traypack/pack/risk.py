@@ -162,17 +162,6 @@ class TrayGrid:
                    _outline_corners(usable, res, w),
                    np.zeros((0, 2)) if occ is None else _outline_corners(occ, res, w))
 
-    def centres(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The cell centres (k, 2) (tray frame, mm) whose cells lie in the box ``lo``..``hi`` (mm, (2,) each), with
-        their rows and columns (k,) (outside the grid for cells beyond it)."""
-        res = self.mm_per_px
-        c0, c1 = int(np.floor(lo[0] / res - 0.5)), int(np.ceil(hi[0] / res - 0.5))
-        r0, r1 = int(np.floor((self.width_mm - hi[1]) / res - 0.5)), int(np.ceil((self.width_mm - lo[1]) / res - 0.5))
-        cc, rr = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
-        cc, rr = cc.ravel(), rr.ravel()
-        pts = np.stack([(cc + 0.5) * res, self.width_mm - (rr + 0.5) * res], axis=1)
-        return pts, rr, cc
-
     def cell_value(self, grid: np.ndarray, rr: np.ndarray, cc: np.ndarray, outside: bool) -> np.ndarray:
         """``grid[rr, cc]`` (bool (k,)), ``outside`` for cells beyond the grid."""
         rows, cols = grid.shape
@@ -374,6 +363,21 @@ class RiskModel:
             start = stop
         return out
 
+    @classmethod
+    def for_plan(cls, plan: Plan, fields: Mapping[str, ShapeField], grid: TrayGrid, error: PlacementError,
+                 trials: int = DEFAULT_TRIALS, seed: int = 0) -> tuple[RiskModel, np.ndarray]:
+        """The model of ``plan``'s placed objects (execution order; ``fields`` by name) and their poses (n, 3)."""
+        placed = plan.placed
+        model = cls([fields[p.name] for p in placed], grid, error, trials, seed)
+        poses = np.array([[float(p.x_mm), float(p.y_mm), float(p.yaw_deg)] for p in placed],  # type: ignore[arg-type]
+                         dtype=np.float64).reshape(-1, 3)
+        return model, poses
+
+    def evaluate_plan(self, plan: Plan, poses: np.ndarray) -> Risk:
+        """:meth:`evaluate` of ``poses`` labelled with ``plan``'s placed objects."""
+        placed = plan.placed
+        return self.evaluate(poses, [p.name for p in placed], [p.step for p in placed])
+
     def evaluate(self, poses: np.ndarray, names: Sequence[str] | None = None,
                  steps: Sequence[int | None] | None = None) -> Risk:
         """The :class:`Risk` of ``poses`` (see :meth:`flags`); ``names``/``steps`` label the per-object rows."""
@@ -406,7 +410,5 @@ def plan_risk(plan: Plan, footprints: Mapping[str, Footprint] | Sequence[Footpri
     for p in placed:
         if p.name not in cache:
             cache[p.name] = footprint_field(fps[p.name])
-    model = RiskModel([cache[p.name] for p in placed], TrayGrid.of(tray), error, trials, seed)
-    poses = np.array([[float(p.x_mm), float(p.y_mm), float(p.yaw_deg)] for p in placed],  # type: ignore[arg-type]
-                     dtype=np.float64).reshape(-1, 3)
-    return model.evaluate(poses, [p.name for p in placed], [p.step for p in placed])
+    model, poses = RiskModel.for_plan(plan, cache, TrayGrid.of(tray), error, trials, seed)
+    return model.evaluate_plan(plan, poses)

@@ -42,7 +42,8 @@ class RobotProfile:
     path: str = ""
 
     def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "source_file": self.path, **self.error.to_json()}
+        """What a plan records of the profile it was made with (``settings.robot``)."""
+        return {"name": self.name, "file": self.path, **self.error.to_json(), "sources": list(self.sources)}
 
 
 def _number(v: Any, what: str, src: str, lo: float, hi: float) -> float:
@@ -51,34 +52,51 @@ def _number(v: Any, what: str, src: str, lo: float, hi: float) -> float:
     return float(v)
 
 
+def _only(d: dict[Any, Any], allowed: tuple[str, ...], what: str, src: str) -> None:
+    unknown = sorted(str(k) for k in d if k not in allowed)
+    if unknown:
+        raise BadInput(f"{src}: unknown key(s) {', '.join(unknown)} in {what}", f"use {', '.join(allowed)}")
+
+
+def _hand(h: Any, name: str, src: str) -> Hand | None:
+    fix = "give hand: hsr, hand: none, or hand: {finger_width_mm, finger_thickness_mm, max_opening_mm}"
+    if isinstance(h, str):
+        try:
+            return parse_hand(h)
+        except BadInput as exc:
+            raise BadInput(f"{src}: hand {h!r} is not hsr, none or WIDTH,THICKNESS,OPENING", fix) from exc
+    if h is None:
+        return None
+    if not isinstance(h, dict):
+        raise BadInput(f"{src}: hand must be hsr, none or a mapping", fix)
+    keys = ("finger_width_mm", "finger_thickness_mm", "max_opening_mm")
+    _only(h, keys, "hand", src)
+    missing = [k for k in keys if k not in h]
+    if missing:
+        raise BadInput(f"{src}: hand has no {', '.join(missing)}", fix)
+    return Hand(name, _number(h["finger_width_mm"], "hand.finger_width_mm", src, 1e-3, 1000),
+                _number(h["finger_thickness_mm"], "hand.finger_thickness_mm", src, 1e-3, 1000),
+                _number(h["max_opening_mm"], "hand.max_opening_mm", src, 1e-3, 10000))
+
+
 def parse_robot(doc: Any, src: str) -> RobotProfile:
-    """A :class:`RobotProfile` from the parsed YAML mapping ``doc`` (see the module docstring)."""
+    """A :class:`RobotProfile` from the parsed YAML mapping ``doc`` (see the module docstring): ``hand`` and
+    ``placement_error`` are required, unknown keys at any level are refused."""
     if not isinstance(doc, dict):
         raise BadInput(f"{src} is not a YAML mapping", "write a robot profile as docs/safety.md shows")
     if doc.get("schema", SCHEMA) != SCHEMA:
         raise BadInput(f"{src}: schema {doc.get('schema')!r} is not {SCHEMA!r}", "write a traypack.robot/1 profile")
-    unknown = sorted(set(doc) - {"schema", "name", "hand", "placement_error", "sources"})
-    if unknown:
-        raise BadInput(f"{src}: unknown key(s) {', '.join(map(str, unknown))}",
-                       "use schema, name, hand, placement_error, sources")
+    _only(doc, ("schema", "name", "hand", "placement_error", "sources"), "the profile", src)
+    for k in ("hand", "placement_error"):
+        if k not in doc:
+            raise BadInput(f"{src} has no {k}", "give hand (hsr, none or its sizes) and placement_error "
+                                                "{sigma_mm, yaw_sigma_deg}")
     name = str(doc.get("name") or Path(src).stem)
-    h = doc.get("hand", "none")
-    hand: Hand | None
-    if h is None or (isinstance(h, str) and h.strip().lower() == "none"):
-        hand = None
-    elif isinstance(h, dict):
-        try:
-            hand = Hand(name, _number(h["finger_width_mm"], "hand.finger_width_mm", src, 1e-3, 1000),
-                        _number(h["finger_thickness_mm"], "hand.finger_thickness_mm", src, 1e-3, 1000),
-                        _number(h["max_opening_mm"], "hand.max_opening_mm", src, 1e-3, 10000))
-        except KeyError as exc:
-            raise BadInput(f"{src}: hand has no {exc.args[0]}",
-                           "give finger_width_mm, finger_thickness_mm and max_opening_mm, or hand: none") from exc
-    else:
-        raise BadInput(f"{src}: hand must be a mapping or none", "give finger_width_mm, finger_thickness_mm, max_opening_mm")
-    e = doc.get("placement_error") or {}
+    hand = _hand(doc["hand"], name, src)
+    e = doc["placement_error"]
     if not isinstance(e, dict):
         raise BadInput(f"{src}: placement_error must be a mapping", "give placement_error: {sigma_mm, yaw_sigma_deg}")
+    _only(e, ("sigma_mm", "yaw_sigma_deg"), "placement_error", src)
     error = PlacementError(_number(e.get("sigma_mm", 0.0), "placement_error.sigma_mm", src, 0, 1000),
                            _number(e.get("yaw_sigma_deg", 0.0), "placement_error.yaw_sigma_deg", src, 0, 1000))
     sources = doc.get("sources") or []
@@ -106,13 +124,13 @@ def read_robot(spec: str | Path) -> RobotProfile:
 
 
 def resolve_robot(robot: str | Path | None, hand: str | None, sigma_mm: float | None,
-                  yaw_sigma_deg: float | None) -> tuple[Hand | None, PlacementError]:
-    """(hand, placement error) from a robot profile (``robot``: a shipped name or a file; None: none) and the values
-    that override it: ``hand`` (hsr, none, or WIDTH,THICKNESS,OPENING), ``sigma_mm``, ``yaw_sigma_deg`` (None: the
-    profile's). Without a profile: the hand given, else the HSR's, and no error."""
+                  yaw_sigma_deg: float | None) -> tuple[Hand | None, PlacementError, RobotProfile | None]:
+    """(hand, placement error, profile) from a robot profile (``robot``: a shipped name or a file; None: none) and
+    the values that override it: ``hand`` (hsr, none, or WIDTH,THICKNESS,OPENING), ``sigma_mm``, ``yaw_sigma_deg``
+    (None: the profile's). Without a profile: the hand given, else the HSR's, and no error."""
     prof = read_robot(robot) if robot is not None else None
     the_hand = parse_hand(hand) if hand is not None else (prof.hand if prof is not None else HSR)
     base = prof.error if prof is not None else PlacementError()
     error = PlacementError(base.sigma_mm if sigma_mm is None else sigma_mm,
                            base.yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
-    return the_hand, error
+    return the_hand, error, prof

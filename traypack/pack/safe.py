@@ -2,9 +2,11 @@
 
 With a placement error declared (:class:`traypack.pack.risk.PlacementError`), the default strategy looks for the
 plan that places every object (if at all possible within the risk), then has P(collision or overhang) at most
-``max_risk``, then the smallest used length, then the largest free rectangle. The search aims at layouts whose
-one-sided 95% upper bound meets ``max_risk`` on its own draws, so that the plan's stated risk, computed on draws
-the search never saw, meets it too. It works in three steps:
+``max_risk``, then the smallest used length, then the largest free rectangle. The search decides on its own draws,
+by the one-sided 95% upper bound, so that the plan's stated risk, computed once on draws the search never saw,
+meets the bound too (if it does not, the plan says so: ``met`` false). The objects the plan without error cannot
+place (larger than the tray, wider than the hand opens, no room at all) keep that plan's reasons and take no part.
+It works in three steps:
 
 1. *Rungs of clearance.* The raster optimiser (:func:`traypack.pack.optimise.optimise`) packs with a clearance
    between objects (``gap_mm``) and from the walls (``margin_mm``) that the error calls for: ``tau`` standard
@@ -21,11 +23,10 @@ the search never saw, meets it too. It works in three steps:
    on its own Monte-Carlo failures (:func:`polish`). A layout short of the bound gets room where it is cheapest, one
    well within it gives back room where that shortens it.
 
-The plan with the best objective is checked with the independent plan checker
-(:func:`traypack.pack.validate.check_plan`) and its risk is computed once more on draws the search never saw
-(``metrics.risk``). When no plan of all objects meets the bound, the last objects in execution order are left
-out one by one until one does; the plan then says which objects could not be placed within the risk and what risk
-the best plan of all of them had.
+Every candidate is a valid plan on the user's tray (the optimiser's and the constructive plans on a tray with more
+clearance, the spread ones checked with :func:`traypack.pack.validate.check_plan`). When no plan of all objects
+meets the bound, the number of objects kept (the first in execution order) is bisected down to the most that do;
+the plan then says which objects were left out for the risk, and the best risk found with each of them.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import cv2
 import numpy as np
 from scipy.stats import norm
 
@@ -53,8 +55,7 @@ from traypack.pack.tray import Tray
 from traypack.pack.validate import check_plan, footprint_cells
 from traypack.plan import Placement, Plan
 
-#: the rungs searched (steps of TAU_STEP from the crossing: below it the layouts are shorter, the spread buys
-#: them the risk back) and the optimiser's seeds at each
+#: the rungs searched (TAU_STEPs from the lowest rung that meets the bound) and the optimiser's seeds at each
 SEARCH_RUNGS = ((-1.0, 4), (0.0, 2))
 #: candidates re-spread per object list (the shortest near the bound, and the best within it)
 POLISHED = 2
@@ -66,6 +67,20 @@ SEARCH_TRIALS = 2000
 BUDGET_STEPS = 3
 #: clearances within this many standard deviations take part in the spread's model
 SPREAD_SIGMAS = 4.5
+#: the spread's first risk budget, as a share of the bound
+FIRST_BUDGET = 0.85
+#: the budget's share after a spread that broke a hard constraint
+INVALID_BUDGET = 0.8
+#: the 95% bound a spread aims at, as a share of the bound
+AIM = 0.97
+#: how far one spread's budget may move from the last (times)
+BUDGET_MOVE = (0.6, 1.5)
+#: candidates re-spread: those whose 95% bound is within this many times the bound
+NEAR_BOUND = 3.0
+#: the calibration weights' range (Monte-Carlo frequency over modelled probability)
+WEIGHT_RANGE = (0.05, 20.0)
+#: wall-clock guard of one round of objects, in the optimiser's wall caps (it stops only a much slower machine)
+ROUND_CAP_FACTOR = 12.0
 
 
 @dataclass(frozen=True)
@@ -96,9 +111,11 @@ class Candidate:
         return int(self.plan.metrics["placed"])
 
     def key(self, bound: float) -> tuple[float, ...]:
+        """The objective (smaller is better): objects placed, how far the risk's 95% upper bound (search draws)
+        lies above ``bound``, the used length, the largest free rectangle."""
         m = self.plan.metrics
         w, h = m["largest_free_rect_mm"]
-        return (-float(self.placed), max(0.0, self.risk.p_either - bound), float(m["used_length_mm"]),
+        return (-float(self.placed), max(0.0, self.risk.p_either_upper95 - bound), float(m["used_length_mm"]),
                 -float(w) * float(h))
 
 
@@ -161,21 +178,38 @@ def _rung(ctx: _Context, tau: float) -> tuple[float, float]:
     return rung(tau, ctx.risk.error, ctx.footprints, ctx.tray.mm_per_px, ctx.settings.gap_mm, ctx.tray.margin_mm)
 
 
+def _model(ctx: _Context, plan: Plan, trials: int, seed: int) -> tuple[RiskModel, np.ndarray]:
+    fields = {fp.name: ctx.field_of(fp) for fp in ctx.footprints}
+    return RiskModel.for_plan(plan, fields, ctx.grid, ctx.risk.error, trials, seed)
+
+
 def _evaluate(ctx: _Context, plan: Plan, trials: int, seed: int) -> Risk:
-    placed = plan.placed
-    by_name = {fp.name: fp for fp in ctx.footprints}
-    model = RiskModel([ctx.field_of(by_name[p.name]) for p in placed], ctx.grid, ctx.risk.error, trials, seed)
-    poses = np.array([[float(p.x_mm), float(p.y_mm), float(p.yaw_deg)] for p in placed],  # type: ignore[arg-type]
-                     dtype=np.float64).reshape(-1, 3)
-    return model.evaluate(poses, [p.name for p in placed], [p.step for p in placed])
+    model, poses = _model(ctx, plan, trials, seed)
+    return model.evaluate_plan(plan, poses)
 
 
 def _search_seed(ctx: _Context) -> int:
     return ctx.seed * 7919 + 101  # the search's draws: never the stated risk's
 
 
+def inflated_tray(tray: Tray, margin_mm: float) -> Tray:
+    """``tray`` with ``margin_mm`` of clearance from every edge of its usable floor: the walls (``margin_mm``), and
+    the floor mask's and the marker keep-outs' edges and the pre-occupied areas (eroded and grown by as many whole
+    cells), for the optimiser to pack a rung on. Its keep-outs are folded into its floor grid."""
+    r = int(math.ceil(margin_mm / tray.mm_per_px - 1e-9))
+    floor, occupied = tray.floor_grid(), tray.occupied
+    if r > 0:
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        if floor is not None:  # beyond the grid is the wall, which the margin keeps
+            floor = cv2.erode(floor.astype(np.uint8), disc, borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
+        if occupied is not None:
+            occupied = cv2.dilate(occupied.astype(np.uint8), disc).astype(bool)
+    return Tray(tray.length_mm, tray.width_mm, tray.mm_per_px, max(tray.margin_mm, margin_mm), floor=floor,
+                occupied=occupied)
+
+
 def _inflated(ctx: _Context, gap: float, margin: float) -> tuple[Tray, PackSettings]:
-    return replace(ctx.tray, margin_mm=margin), replace(ctx.settings, gap_mm=gap)
+    return inflated_tray(ctx.tray, margin), replace(ctx.settings, gap_mm=gap)
 
 
 def _restore(ctx: _Context, plan: Plan) -> Plan:
@@ -230,10 +264,7 @@ def _spreader(ctx: _Context, plan: Plan) -> tuple[Spreader, np.ndarray]:
 def _calibration(ctx: _Context, sp: Spreader, poses: np.ndarray, plan: Plan) -> dict[tuple[int, int], float]:
     """Per clearance group (object pair, object and floor), the ratio of its Monte-Carlo failure frequency on
     ``plan`` (search draws) to its modelled probability at ``poses``: the spread's model of each group, calibrated."""
-    by_name = {fp.name: fp for fp in ctx.footprints}
-    placed = plan.placed
-    model = RiskModel([ctx.field_of(by_name[p.name]) for p in placed], ctx.grid, ctx.risk.error, SEARCH_TRIALS,
-                      _search_seed(ctx))
+    model, _ = _model(ctx, plan, SEARCH_TRIALS, _search_seed(ctx))
     flags = model.flags(poses)
     w = sp.witnesses(poses, sp.reach(SPREAD_SIGMAS, 4.0))
     g = group_risk(w)
@@ -248,7 +279,7 @@ def _calibration(ctx: _Context, sp: Spreader, poses: np.ndarray, plan: Plan) -> 
             f = float(hit.mean()) if hit is not None else 0.0
         else:
             continue
-        out[k] = float(np.clip((f + prior) / (p_model + prior), 0.05, 20.0))
+        out[k] = float(np.clip((f + prior) / (p_model + prior), *WEIGHT_RANGE))
     return out
 
 
@@ -264,12 +295,12 @@ def polish(ctx: _Context, cand: Candidate) -> Candidate:
     sp, start = _spreader(ctx, cand.plan)
     best = cand
     weights = _calibration(ctx, sp, start, cand.plan)
-    b = 0.85 * bound
+    b = FIRST_BUDGET * bound
     for _ in range(BUDGET_STEPS):
         new_poses, _, _ = spread(sp, start, b, reach_sigmas=SPREAD_SIGMAS, weight_of=weights)
         plan = _with_poses(ctx, cand.plan, new_poses)
         if not _valid(ctx, plan):
-            b *= 0.8
+            b *= INVALID_BUDGET
             continue
         r = _evaluate(ctx, plan, SEARCH_TRIALS, _search_seed(ctx))
         c = Candidate(cand.label + f" spread {b:.3g}", plan, r)
@@ -279,7 +310,7 @@ def polish(ctx: _Context, cand: Candidate) -> Candidate:
         new_w = _calibration(ctx, sp, new_poses, plan)
         for k, v in new_w.items():
             weights[k] = math.sqrt(weights.get(k, 1.0) * v)
-        b *= float(np.clip(0.97 * bound / max(r.p_either_upper95, 1e-4), 0.6, 1.5))
+        b *= float(np.clip(AIM * bound / max(r.p_either_upper95, 1e-4), *BUDGET_MOVE))
     return best
 
 
@@ -358,8 +389,8 @@ def _candidates_for(ctx: _Context, footprints: list[Footprint], t_end: float) ->
         raw.append(c)
     out += raw
     # 3. clearance where it buys risk: the shortest layouts not far off the bound, and the best within it
-    near = sorted((c for c in raw if c.placed == len(footprints) and c.risk.p_either_upper95 <= 3 * bound),
-                  key=lambda c: c.key(3 * bound))[:POLISHED]
+    near = sorted((c for c in raw if c.placed == len(footprints) and c.risk.p_either_upper95 <= NEAR_BOUND * bound),
+                  key=lambda c: c.key(NEAR_BOUND * bound))[:POLISHED]
     within = [c for c in raw if c.placed == len(footprints) and c.risk.p_either_upper95 <= bound]
     if within:
         best_in = min(within, key=lambda c: c.key(bound))
@@ -381,64 +412,91 @@ def plan_with_risk(footprints: Sequence[Footprint], tray: Tray, settings: PackSe
                    workers: int = 1) -> Plan:
     """The risk-aware plan of ``footprints`` (see the module docstring); ``metrics.risk`` states its risk on draws
     of seed ``seed`` that the search never used. ``workers`` > 1 runs the optimiser's searches in that many
-    processes (the same plan, sooner on idle cores)."""
+    processes (the same plan, sooner on idle cores).
+
+    ``settings.risk_planner`` records the search: its steps, the rounds of objects left out, ``met`` (the stated
+    P(either) within the bound) and ``stopped_by`` (``done``, or ``clock`` when the wall-clock guard,
+    ``ROUND_CAP_FACTOR`` times the optimiser's cap per round of objects, ended it early)."""
+    from traypack.pack.optimise import optimise
+
     if not footprints:
         raise BadInput("no objects to plan", "name at least one object, or pass --objects-file")
-    t0 = time.perf_counter()
-    fps = list(footprints)
     if not 1 <= workers <= 64:
         raise BadInput(f"workers must be 1..64, got {workers}", "use one worker per idle core")
+    t0 = time.perf_counter()
+    fps = list(footprints)
     ctx = _Context(fps, tray, settings, risk, time_budget_s, seed, wall_cap_s, TrayGrid.of(tray), workers=workers)
-    # generous wall-clock guard: the search stops early only on a much slower machine
-    budget_s = (wall_cap_s if wall_cap_s is not None else default_wall_cap_s(time_budget_s)) * 12.0
-    t_end = t0 + budget_s
-    order = execution_order(fps, settings.order)
-    kept = list(order)
-    left_out: list[int] = []
-    best_all: Candidate | None = None
-    chosen: Candidate | None = None
-    while kept:
-        sub_fps = [fps[i] for i in sorted(kept)]
-        cands = _candidates_for(ctx, sub_fps, t_end)
-        cands.sort(key=lambda c: c.key(risk.max_risk))
-        for c in cands:
-            if c.placed < len(sub_fps) or c.risk.p_either > risk.max_risk:
-                break
-            final = _evaluate(ctx, c.plan, risk.trials, seed)
-            if final.p_either <= risk.max_risk:
-                chosen = Candidate(c.label, c.plan, final)
-                break
+    cap = wall_cap_s if wall_cap_s is not None else default_wall_cap_s(time_budget_s)
+    # the objects that fit at all: the plan without error; the others keep its reasons
+    base = optimise(fps, tray, settings, time_budget_s=time_budget_s, seed=seed, wall_cap_s=wall_cap_s)
+    fits = [i for i, p in enumerate(base.placements) if p.placed]
+    order = [i for i in execution_order(fps, settings.order) if i in set(fits)]
+    rounds: list[dict[str, Any]] = []
+    chosen: tuple[Candidate, list[int]] | None = None
+    best_all: tuple[Candidate, list[int]] | None = None
+    stopped_by = "done"
+    # how many objects of the execution order to keep: every one first, then bisected (keeping fewer is easier)
+    lo, hi = 0, len(order)
+    while hi > lo and stopped_by == "done":
+        m = hi if not rounds else (lo + hi + 1) // 2
+        keep = sorted(order[:m])
+        t_end = time.perf_counter() + ROUND_CAP_FACTOR * cap
+        cands = _candidates_for(ctx, [fps[i] for i in keep], t_end)
+        best = min(cands, key=lambda c: c.key(risk.max_risk))
+        met = best.placed == m and best.risk.p_either_upper95 <= risk.max_risk
+        rounds.append({"objects": m, "best_p_either": round(best.risk.p_either, 4), "met": met})
         if best_all is None:
-            best_all = cands[0] if cands else None
-        if chosen is not None or time.perf_counter() > t_end:
-            break
-        left_out.append(kept.pop())  # the last object in execution order does not fit within the risk
+            best_all = (best, keep)
+        if time.perf_counter() > t_end:
+            stopped_by = "clock"
+        if met:
+            chosen, lo = (best, keep), m
+        else:
+            hi = m - 1
     if chosen is None:
-        assert best_all is not None
-        chosen = Candidate(best_all.label, best_all.plan, _evaluate(ctx, best_all.plan, risk.trials, seed))
-        left_out = []
-    plan = _merge(ctx, chosen, [fps[i] for i in left_out], best_all)
+        # nothing meets the bound, not even one object: the least risky plan of all objects, with its true risk
+        chosen = best_all if best_all is not None else (
+            Candidate("no error", base, _evaluate(ctx, base, SEARCH_TRIALS, _search_seed(ctx))), list(range(len(fps))))
+    cand, keep = chosen
+    if not _valid(ctx, cand.plan):  # never expected: every candidate is valid on the user's tray
+        cand = Candidate("no error", base, _evaluate(ctx, base, SEARCH_TRIALS, _search_seed(ctx)))
+        keep = list(range(len(fps)))
+    stated = _evaluate(ctx, cand.plan, risk.trials, seed)
+    plan = _merge(ctx, cand.plan, keep, base, order, rounds)
     plan.settings["risk_planner"] = {
-        "max_risk": risk.max_risk, **risk.error.to_json(), "chosen": chosen.label, "search_trials": SEARCH_TRIALS,
-        "steps": ctx.log, "met": chosen.risk.p_either <= risk.max_risk,
+        "max_risk": risk.max_risk, **risk.error.to_json(), "chosen": cand.label, "search_trials": SEARCH_TRIALS,
+        "steps": ctx.log, "rounds": rounds, "met": stated.p_either <= risk.max_risk, "stopped_by": stopped_by,
     }
-    plan.metrics["risk"] = chosen.risk.to_json()
+    plan.metrics["risk"] = stated.to_json()
     plan.timing_ms = {"total": round((time.perf_counter() - t0) * 1e3, 2)}
     return plan
 
 
-def _merge(ctx: _Context, chosen: Candidate, left_out: list[Footprint], best_all: Candidate | None) -> Plan:
-    """The chosen plan with the objects left out for the risk listed as unplaced, with their reason."""
-    if not left_out:
-        return chosen.plan
-    plan = chosen.plan
-    p_all = best_all.risk.p_either if best_all is not None else float("nan")
-    names = ", ".join(fp.name for fp in left_out)
-    for fp in left_out:
-        plan.placements.append(Placement(fp.name, None, False,
-                                         f"no plan with it too meets the max risk {ctx.risk.max_risk:g} "
-                                         f"(the best plan of all objects: P(either) {p_all:.3f})",
-                                         None, None, None, fp.height_mm, fp.mask_sha256()))
-    plan.metrics["requested"] = int(plan.metrics["requested"]) + len(left_out)
-    plan.settings["risk_left_out"] = names
-    return plan
+def _merge(ctx: _Context, chosen: Plan, keep: list[int], base: Plan, order: list[int],
+           rounds: list[dict[str, Any]]) -> Plan:
+    """The chosen plan of the objects ``keep`` (request indices, in the order its placements hold them) as the plan
+    of every requested object, in the request's order: an object the plan without error (``base``) could not place
+    keeps that plan's reason; one left out for the risk says so, with the best risk found with it (the rounds that
+    kept it, ``order`` being the execution order of the objects that fit)."""
+    by_index = dict(zip(keep, chosen.placements, strict=True))
+    left = []
+    for i, fp in enumerate(ctx.footprints):
+        if i in by_index:
+            continue
+        if not base.placements[i].placed:
+            by_index[i] = base.placements[i]
+            continue
+        pos = order.index(i)
+        with_it = [r["best_p_either"] for r in rounds if not r["met"] and r["objects"] > pos]
+        why = f"left out to stay within the max risk {ctx.risk.max_risk:g}"
+        if with_it:
+            why += f" (the best plan with it: P(either) {min(with_it):.3f})"
+        by_index[i] = Placement(fp.name, None, False, why, None, None, None, fp.height_mm, fp.mask_sha256())
+        left.append(fp.name)
+    out = Plan(tray=chosen.tray, strategy=chosen.strategy, order=chosen.order,
+               placements=[by_index[i] for i in range(len(ctx.footprints))], metrics=dict(chosen.metrics),
+               timing_ms=dict(chosen.timing_ms), settings=dict(chosen.settings))
+    out.metrics["requested"] = len(ctx.footprints)
+    if left:
+        out.settings["risk_left_out"] = ", ".join(left)
+    return out

@@ -117,7 +117,6 @@ class Spreader:
         self.obstacles = obstacles
         self.error = error
         self.min_gap = float(min_gap_mm)
-        self.lps = 0
 
     # -- geometry --------------------------------------------------------------------------------------------
     def used_length(self, poses: np.ndarray) -> float:
@@ -318,7 +317,6 @@ def step(spreader: Spreader, poses: np.ndarray, w: Witnesses, radius: float, har
     c[0 : 2 * n : 2] = LEFT_WEIGHT
     c[ie] = OVER_BUDGET_WEIGHT
     bounds = [(-radius, radius)] * (2 * n) + [(None, None)] + [(0, 1)] * G + [(0, None)]
-    spreader.lps += 1
     res = linprog(c, A_ub=A, b_ub=np.concatenate(b_ub), bounds=bounds, method="highs")
     if res.status != 0:
         return None

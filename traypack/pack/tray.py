@@ -23,9 +23,17 @@ from traypack.inputs.sizing import MAX_TRAY_MM, check_grid
 from traypack.keepout import KeepOut, keepout_cells
 
 
+_SIZE = re.compile(r"\s*([0-9]*\.?[0-9]+)\s*[xX*]\s*([0-9]*\.?[0-9]+)\s*")
+
+
+def is_tray_size(text: str) -> bool:
+    """Whether ``text`` is written like a tray size ``LENGTHxWIDTH`` (not whether the sizes are allowed)."""
+    return _SIZE.fullmatch(text or "") is not None
+
+
 def parse_tray_size(text: str) -> tuple[float, float]:
     """Parse ``"370x290"`` (length x width, mm) into floats; bad text is BadInput."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*[xX*]\s*([0-9]*\.?[0-9]+)\s*", text or "")
+    m = _SIZE.fullmatch(text or "")
     if not m:
         raise BadInput(f"tray size {text!r} is not LENGTHxWIDTH in mm", "write it like --tray 370x290")
     length, width = float(m.group(1)), float(m.group(2))

@@ -143,22 +143,27 @@ def _dilate(m: np.ndarray, r: int) -> np.ndarray:
 
 
 def without_markers(seg: Segmentation, tray: Tray) -> Segmentation:
-    """``seg`` without the blobs that lie mostly (over half their pixels) on the tray's keep-outs: the tray's own
-    markers, which a photo shows as black and white squares on the floor, are not objects."""
+    """``seg`` without what it saw on the tray's keep-outs: the tray's own markers, which a photo shows as black and
+    white squares on the floor, are not objects. Only the keep-out pixels are cleared: an object standing against a
+    marker keeps the rest of its blob (the keep-out is no floor to plan on anyway); a blob left with nothing is
+    dropped, the others' area, centroid and box are measured again."""
     if not tray.keepouts or not seg.blobs:
         return seg
     from traypack.keepout import keepout_cells
 
     on = keepout_cells(tray.keepouts, seg.labels.shape, seg.res_mm, seg.width_mm)
-    labels = seg.labels.copy()
+    labels = np.where(on, 0, seg.labels)
     keep = []
     for b in seg.blobs:
-        px = labels == b.index
-        if np.count_nonzero(px & on) * 2 > np.count_nonzero(px):
-            labels[px] = 0
-        else:
-            keep.append(b)
-    return replace(seg, labels=labels, blobs=keep)
+        rr, cc = np.nonzero(labels == b.index)
+        if rr.size == 0:
+            continue
+        r, w = seg.res_mm, seg.width_mm
+        keep.append(replace(b, centroid_mm=(float((cc.mean() + 0.5) * r), float(w - (rr.mean() + 0.5) * r)),
+                            area_mm2=float(rr.size * r * r),
+                            bbox_mm=(float(cc.min() * r), float(w - (rr.max() + 1) * r), float((cc.max() + 1) * r),
+                                     float(w - rr.min() * r))))
+    return replace(seg, labels=labels.astype(seg.labels.dtype), blobs=keep)
 
 
 def observe_photo(plan: Plan, image: np.ndarray, intr: Any, calib: Any, res_mm: float = 0.5,

@@ -21,7 +21,8 @@ from traypack.frames.localize import LocalizeSettings
 from traypack.objects_file import read_objects_file
 from traypack.pack import Hand, PackSettings, Tray
 from traypack.pack.risk import PlacementError
-from traypack.pack.robot import resolve_robot
+from traypack.pack.request import PlanRequest
+from traypack.pack.robot import RobotProfile, resolve_robot
 from traypack.pack.safe import RiskSettings
 from traypack.pack.optimise import DEFAULT_TIME_BUDGET_S
 from traypack.pack.settings import DEFAULT_GAP_MM
@@ -132,21 +133,24 @@ class NodeParams:
         raise BadInput("no objects to plan: ~objects and ~objects_file are empty",
                        "set ~objects to a list of names from the DB, e.g. rosparam set /traypack/objects '[025_mug]'")
 
-    def robot_model(self) -> tuple[Hand | None, PlacementError]:
-        """(hand, placement error) of ~robot with ~hand, ~placement_sigma_mm and ~placement_yaw_sigma_deg
+    def robot_model(self) -> tuple[Hand | None, PlacementError, RobotProfile | None]:
+        """(hand, placement error, profile) of ~robot with ~hand, ~placement_sigma_mm and ~placement_yaw_sigma_deg
         overriding it (as `traypack pack --robot --hand --placement-sigma-mm --placement-yaw-sigma-deg`)."""
         sigma = None if self.placement_sigma_mm == -1 else self.placement_sigma_mm
         yaw = None if self.placement_yaw_sigma_deg == -1 else self.placement_yaw_sigma_deg
         return resolve_robot(self.robot or None, self.hand or None, sigma, yaw)
 
+    def plan_request(self) -> PlanRequest:
+        """The planning request of ~plan (`traypack pack`'s, with this node's parameters)."""
+        hand, error, profile = self.robot_model()
+        settings = PackSettings(strategy=self.strategy, order=self.order, gap_mm=self.gap_mm, rotations=self.rotations,
+                                hand=hand, search_res_mm=self.search_resolution or None)
+        return PlanRequest(settings, RiskSettings(error, self.max_risk), "native", self.time_budget, self.seed,
+                           self.workers, self.wall_cap_s(), profile)
+
     def pack_settings(self) -> PackSettings:
         """The planner settings (the same defaults as `traypack pack`)."""
-        return PackSettings(strategy=self.strategy, order=self.order, gap_mm=self.gap_mm, rotations=self.rotations,
-                            hand=self.robot_model()[0], search_res_mm=self.search_resolution or None)
-
-    def risk(self) -> RiskSettings:
-        """What the risk-aware planner plans for (no error declared: today's planner)."""
-        return RiskSettings(self.robot_model()[1], self.max_risk)
+        return self.plan_request().settings
 
     def tray(self, calib: TrayCalibration) -> Tray:
         """The tray to plan on: the calibration's inner size at ~resolution with ~margin_mm, its markers on the

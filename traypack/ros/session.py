@@ -25,9 +25,7 @@ from traypack.frames.intrinsics import CameraIntrinsics
 from traypack.frames.localize import Localization, localize
 from traypack.frames.poses import ObjectPose
 from traypack.frames.transforms import rotation_angle_deg
-from traypack.pack.portfolio import optimise_portfolio
-from traypack.pack.risk import plan_risk
-from traypack.pack.safe import plan_with_risk
+from traypack.pack.request import make_plan, risk_warnings
 from traypack.plan import Plan, check_plan_masks, read_plan
 from traypack.report.feedback import Replan, observe_photo, replan
 from traypack.report.robustness import tray_from_plan
@@ -163,24 +161,18 @@ class TraySession:
         names = params.object_names()
         with MaskDB.open(params.db_path()) as db:
             fps_list = db.footprints(names)
-        risk = params.risk()
-        settings = params.pack_settings()
-        if risk.error.declared and settings.strategy == "compact":  # as `traypack pack --placement-sigma-mm`
-            plan = plan_with_risk(fps_list, params.tray(calib), settings, risk, time_budget_s=params.time_budget,
-                                  seed=params.seed, wall_cap_s=params.wall_cap_s())
-        else:
-            plan = optimise_portfolio(fps_list, params.tray(calib), settings, time_budget_s=params.time_budget,
-                                      seed=params.seed, workers=params.workers, wall_cap_s=params.wall_cap_s())
-            if risk.error.declared:
-                plan.metrics["risk"] = plan_risk(plan, fps_list, params.tray(calib), risk.error, risk.trials,
-                                                 params.seed).to_json()
+        req = params.plan_request()
+        plan = make_plan(fps_list, params.tray(calib), req)  # as `traypack pack`
         fps = {fp.name: fp for fp in fps_list}
         loc = self.locate(params, frames, plan)
         self.plan, self.footprints = plan, fps
         m = plan.metrics
-        warnings = [f"not placed: {p.name} ({p.reason})" for p in plan.unplaced]
-        summary = (f"planned {m['placed']}/{m['requested']} objects, used length {m['used_length_mm']:.0f} mm; "
-                   + _loc_line(loc, len(loc.poses)))
+        warnings = [f"not placed: {p.name} ({p.reason})" for p in plan.unplaced] + risk_warnings(plan, req)
+        r = m.get("risk")
+        risk_part = (f", P(either) {100 * r['p_either']:.1f}% at placement error {r['sigma_mm']:g} mm / "
+                     f"{r['yaw_sigma_deg']:g} deg" if r else "")
+        summary = (f"planned {m['placed']}/{m['requested']} objects, used length {m['used_length_mm']:.0f} mm"
+                   + risk_part + "; " + _loc_line(loc, len(loc.poses)))
         return Outcome("plan", plan, loc, fps, list(loc.poses), None, summary, warnings + _loc_warnings(loc))
 
     def relocate(self, params: NodeParams, frames: Sequence[Frame]) -> Outcome:
